@@ -1,0 +1,1 @@
+"""kvp_client package."""

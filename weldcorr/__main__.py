@@ -1,0 +1,5 @@
+import sys
+
+from weldcorr.cli import main
+
+sys.exit(main())

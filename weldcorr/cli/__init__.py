@@ -1,0 +1,65 @@
+"""The ``weldcorr`` command line: one sub-command per module in this package.
+
+Each sub-command module exposes ``register(subparsers)``, which adds its parser and sets
+``func`` to a callable taking the parsed namespace and returning an exit code. Heavy imports
+(Open3D, the service) happen inside those callables so that ``--help`` is fast. Errors are
+mapped to exit codes here, in one place: 0 accepted / ok, 2 bad input, 3 rejected by the
+gates, 4 controller failure, 5 internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Sequence
+
+from weldcorr import __version__
+from weldcorr.errors import WeldcorrError
+
+# Sub-command modules, in the order ``--help`` lists them. A module missing here is skipped.
+SUBCOMMANDS = ("align", "scene", "serve", "demo")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Build the top-level parser with every available sub-command."""
+    parser = argparse.ArgumentParser(
+        prog="weldcorr",
+        description="Find a welded part's true pose with a 3D camera and correct a KUKA robot.",
+    )
+    parser.add_argument("--version", action="version", version=f"weldcorr {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in SUBCOMMANDS:
+        try:
+            module = importlib.import_module(f"weldcorr.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"weldcorr.cli.{name}":
+                continue
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``weldcorr`` console script; returns the process exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help(sys.stderr)
+        return 2
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        return int(args.func(args) or 0)
+    except WeldcorrError as exc:
+        print(f"weldcorr {args.command}: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"weldcorr {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
