@@ -1,0 +1,336 @@
+"""Pose benchmark: accuracy, fail-closed behaviour and speed of the pose core (issue 4 targets).
+
+Simulated scenes (``cad.scene``, Kinect v2 noise, 5 frames) run end to end through
+``weldcorr.pipeline.run_alignment``; each is compared in the same run with a plain point-to-point
+ICP from the nominal pose on the same filtered clouds. Real clouds (../shared/data/real) run
+through ``weldcorr.registration.align``. Errors are measured on the part: the distance between
+the model's vertices moved by the true and by the estimated correction.
+
+    .venv/bin/python bench/pose_bench.py --quick     # a few scenes per set, ~1-2 min
+    .venv/bin/python bench/pose_bench.py             # the full run
+
+Writes bench/results/pose_bench.json and pose_bench.png, and prints a summary table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+REAL = ROOT.parent / "shared" / "data" / "real"
+
+TARGET_MEAN_MM, TARGET_MAX_MM, TARGET_ROT_DEG, WRONG_MM = 0.3, 1.0, 0.1, 2.0
+
+
+def vertex_errors_mm(V: np.ndarray, C_true: np.ndarray, C_est: np.ndarray) -> np.ndarray:
+    """Distance (mm) between vertices moved by the true and by the estimated correction."""
+    if not np.isfinite(C_est).all():
+        return np.full(len(V), np.inf)
+    a = V @ C_true[:3, :3].T + C_true[:3, 3]
+    b = V @ C_est[:3, :3].T + C_est[:3, 3]
+    return np.linalg.norm(a - b, axis=1) * 1e3
+
+
+def rotation_error_deg(C_true: np.ndarray, C_est: np.ndarray) -> float:
+    if not np.isfinite(C_est).all():
+        return math.inf
+    R = C_true[:3, :3] @ C_est[:3, :3].T
+    return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0))))
+
+
+def scene_specs(quick: bool, seed: int) -> list[dict]:
+    """(set, part, C, options) of every simulated scene."""
+    from cad.scene import random_displacement
+
+    rng = np.random.default_rng(seed)
+    n_local, n_global, n_bad = (3, 4, 1) if quick else (10, 20, 3)
+    specs = []
+    for part in ("bracket", "tframe"):
+        for _ in range(n_local):
+            specs.append({"set": "local", "part": part,
+                          "C": random_displacement(rng, 0.05, math.radians(15))})
+        for _ in range(n_global):
+            specs.append({"set": "global", "part": part,
+                          "C": random_displacement(rng, 0.15, math.radians(45))})
+    for _ in range(n_local // 2 + 1):
+        specs.append({"set": "weak", "part": "pipe",
+                      "C": random_displacement(rng, 0.05, math.radians(15))})
+    for _ in range(n_bad):
+        for part, opts in (("bracket", {"missing_part": True}),
+                           ("bracket", {"swap_part": "tframe"}),
+                           ("tframe", {"swap_part": "bracket"}),
+                           ("bracket", {"occlusion": 0.5}),
+                           ("tframe", {"occlusion": 0.5})):
+            specs.append({"set": "adversarial", "part": part, "opts": opts,
+                          "C": random_displacement(rng, 0.05, math.radians(15))})
+    for i, s in enumerate(specs):
+        s["name"] = f"{i:03d}_{s['set']}_{s['part']}"
+        s["seed"] = seed * 1000 + i
+    return specs
+
+
+def pipeline_config(set_name: str):
+    """The default pipeline config; the ±150 mm set widens the ROI (it must hold the part)."""
+    from weldcorr.config.pipeline import PipelineConfig
+
+    cfg = PipelineConfig()
+    if set_name == "global":
+        filters = cfg.filters.model_copy(update={
+            "roi": cfg.filters.roi.model_copy(update={"margin_m": 0.22})})
+        cfg = cfg.model_copy(update={"filters": filters})
+    return cfg
+
+
+def run_simulated(spec: dict, scenes_dir: Path) -> dict:
+    from cad.mesh import load_mesh
+    from cad.scene import load_scene, write_scene
+    from weldcorr.part_model import PartModel
+    from weldcorr.pipeline import run_alignment
+    from weldcorr.registration import register_point_to_point
+
+    folder = scenes_dir / spec["name"]
+    if not (folder / "scene.json").is_file():
+        write_scene(folder, part=spec["part"], C=spec["C"], n_frames=5, seed=spec["seed"],
+                    **spec.get("opts", {}))
+    scene = load_scene(folder)
+    part = PartModel.load(scene.model_path, units="mm")
+    V = np.asarray(load_mesh(scene.model_path, "mm").vertices)
+    cfg = pipeline_config(spec["set"])
+    run_alignment(part, scene.frames, scene.T_base_camera, cfg)  # warm the model-sample cache
+    t0 = time.perf_counter()
+    res = run_alignment(part, scene.frames, scene.T_base_camera, cfg)
+    total_ms = (time.perf_counter() - t0) * 1e3
+    err = vertex_errors_mm(V, scene.C_true, res.correction)
+    base_err = np.full(len(V), np.inf)
+    if len(res.scene_points) >= 10:
+        base = register_point_to_point(res.model_points, res.scene_points, np.eye(4), 0.05, 50)
+        base_err = vertex_errors_mm(V, scene.C_true, base.T)
+    truth_present = not spec.get("opts", {}).get("missing_part") and not spec.get(
+        "opts", {}).get("swap_part")
+    return {
+        "name": spec["name"], "set": spec["set"], "part": spec["part"],
+        "opts": spec.get("opts", {}), "truth_present": truth_present,
+        "shift_mm": float(np.linalg.norm(scene.C_true[:2, 3]) * 1e3),
+        "yaw_deg": rotation_error_deg(scene.C_true, np.eye(4)),
+        "accepted": bool(res.accepted), "reasons": list(res.reasons),
+        "method": res.method, "used_global": bool(res.used_global),
+        "mean_mm": float(err.mean()), "max_mm": float(err.max()),
+        "rot_deg": rotation_error_deg(scene.C_true, res.correction),
+        "p2p_mean_mm": float(base_err.mean()), "p2p_max_mm": float(base_err.max()),
+        "fitness": float(res.fitness), "rmse_mm": float(res.rmse_m * 1e3),
+        "constraint_min": float(min(res.constraint)) if res.constraint else float("nan"),
+        "weak": list(getattr(res, "weak", [])),
+        "total_ms": total_ms, "timings_ms": {k: float(v) for k, v in res.timings_ms.items()},
+        "scene_points": len(res.scene_points), "model_points": len(res.model_points),
+    }
+
+
+def _load_cloud(path: Path):
+    import open3d as o3d
+
+    pc = o3d.io.read_point_cloud(str(path))
+    pc.remove_non_finite_points()
+    return pc
+
+
+def _normals(pc, radius: float, viewpoint=np.zeros(3)):
+    import open3d as o3d
+
+    if not pc.has_normals():
+        pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=30))
+    pc.orient_normals_towards_camera_location(viewpoint)
+    return np.asarray(pc.points), np.asarray(pc.normals)
+
+
+def run_real(quick: bool) -> list[dict]:
+    """Milk carton from displaced starts (truth: identity); chef and parasaurolophus in rs1."""
+    import open3d as o3d
+
+    from weldcorr.config.registration import RegistrationConfig
+    from weldcorr.registration import align, register_point_to_point
+    from weldcorr.registration.geometry import rotation_from_vector, voxel_downsample
+
+    rows: list[dict] = []
+    if not REAL.is_dir():
+        return rows
+    g = REAL / "pcl_correspondence_grouping"
+    M, MN = _normals(_load_cloud(g / "milk.pcd"), 0.01)
+    S = np.asarray(_load_cloud(g / "milk_cartoon_all_small_clorox.pcd").points)
+    S = S[np.all((S > M.min(0) - 0.1) & (S < M.max(0) + 0.1), axis=1)]
+    S2, _ = voxel_downsample(S, 0.003)
+    M2, MN2 = voxel_downsample(M, 0.003, MN)
+    rng = np.random.default_rng(7)
+    c = M.mean(axis=0)
+    cfg = RegistrationConfig(global_init={"mode": "never"})
+    for k in range(4 if quick else 12):
+        axis = rng.normal(size=3)
+        angle = math.radians(rng.uniform(0, 15))
+        R = rotation_from_vector(axis / np.linalg.norm(axis) * angle)
+        t = rng.normal(size=3)
+        t *= rng.uniform(0, 0.05) / np.linalg.norm(t)
+        D = np.eye(4)
+        D[:3, :3], D[:3, 3] = R, c - R @ c + t
+        t0 = time.perf_counter()
+        r = align(M2, MN2, S2, cfg, T_init=D, viewpoint=np.zeros(3))
+        ms = (time.perf_counter() - t0) * 1e3
+        b = register_point_to_point(M2, S2, D, 0.05, 50)
+        err, berr = vertex_errors_mm(M, np.eye(4), r.T), vertex_errors_mm(M, np.eye(4), b.T)
+        rows.append({"name": f"milk_start{k}", "start_mm": float(np.linalg.norm(t) * 1e3),
+                     "start_deg": math.degrees(angle), "mean_mm": float(err.mean()),
+                     "max_mm": float(err.max()), "rot_deg": rotation_error_deg(np.eye(4), r.T),
+                     "p2p_mean_mm": float(berr.mean()), "p2p_max_mm": float(berr.max()),
+                     "fitness": r.fitness, "rmse_mm": r.rmse_m * 1e3, "ms": ms,
+                     "weak": list(r.constraint.weak)})
+    a = REAL / "pcl_alignment_prerejective"
+    scene = np.asarray(_load_cloud(a / "rs1.pcd").points)
+    scene, _ = voxel_downsample(scene, 0.002)
+    models = {
+        "chef": _normals(_load_cloud(a / "chef.pcd"), 0.01),
+    }
+    para = o3d.io.read_triangle_mesh(str(REAL / "opencv_surface_matching"
+                                         / "parasaurolophus_6700.ply"))
+    para.scale(0.001, center=np.zeros(3))
+    para.compute_vertex_normals()
+    models["parasaurolophus"] = (np.asarray(para.vertices), np.asarray(para.vertex_normals))
+    gcfg = RegistrationConfig(
+        global_init={"mode": "always", "voxel_m": 0.004, "fpfh_radius_m": 0.02,
+                     "normal_radius_m": 0.008, "attempts": 3, "max_correspondence_m": 0.006},
+    )
+    for name, (P, N) in models.items():
+        poses = []
+        for seed in range(2 if quick else 4):
+            cfg = gcfg.model_copy(update={"global_init": gcfg.global_init.model_copy(
+                update={"seed": 100 * seed})})
+            t0 = time.perf_counter()
+            r = align(P, N, scene, cfg, viewpoint=np.zeros(3))
+            ms = (time.perf_counter() - t0) * 1e3
+            poses.append(r.T)
+            b = register_point_to_point(P, scene, np.eye(4), 0.05, 50)
+            bfit = _fitness(P, scene, b.T, cfg.fitness_tolerance_m)
+            rows.append({"name": f"rs1_{name}_seed{seed}", "fitness": r.fitness,
+                         "rmse_mm": r.rmse_m * 1e3, "ms": ms, "used_global": r.used_global,
+                         "p2p_fitness": bfit, "weak": list(r.constraint.weak),
+                         "spread_mm": float(vertex_errors_mm(P, poses[0], r.T).max())})
+    return rows
+
+
+def _fitness(P, S, T, tol):
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(S).query(P @ T[:3, :3].T + T[:3, 3], distance_upper_bound=tol)
+    return float(np.mean(np.isfinite(d)))
+
+
+def summarize(rows: list[dict]) -> dict:
+    out: dict = {}
+    for set_name in ("local", "global", "weak", "adversarial"):
+        rs = [r for r in rows if r["set"] == set_name]
+        if not rs:
+            continue
+        good = [r for r in rs if r["truth_present"] and r["mean_mm"] <= TARGET_MEAN_MM
+                and r["max_mm"] <= TARGET_MAX_MM and r["rot_deg"] <= TARGET_ROT_DEG]
+        acc = [r for r in rs if r["accepted"]]
+        out[set_name] = {
+            "scenes": len(rs),
+            "accepted": len(acc),
+            "within_target": len(good),
+            "accepted_within_target": sum(r in good for r in acc),
+            "accepted_wrong_gt2mm": sum((not r["truth_present"]) or r["max_mm"] > WRONG_MM
+                                        for r in acc),
+            "median_mean_mm": statistics.median(r["mean_mm"] for r in rs),
+            "worst_accepted_max_mm": max((r["max_mm"] for r in acc if r["truth_present"]),
+                                         default=None),
+            "p2p_median_mean_mm": statistics.median(r["p2p_mean_mm"] for r in rs),
+            "p2p_within_target": sum(r["p2p_mean_mm"] <= TARGET_MEAN_MM
+                                     and r["p2p_max_mm"] <= TARGET_MAX_MM for r in rs),
+            "median_total_ms": statistics.median(r["total_ms"] for r in rs),
+        }
+    local = [r for r in rows if r["set"] == "local" and r["accepted"]]
+    if local:
+        stages = sorted({k for r in local for k in r["timings_ms"]})
+        out["stage_median_ms"] = {k: statistics.median(r["timings_ms"].get(k, 0.0)
+                                                       for r in local) for k in stages}
+    return out
+
+
+def figure(rows: list[dict], real: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    colours = {"local": "tab:blue", "global": "tab:orange", "weak": "tab:purple",
+               "adversarial": "tab:red"}
+    ax = axes[0]
+    for r in rows:
+        if not r["truth_present"]:
+            continue
+        ax.scatter(r["shift_mm"], min(r["max_mm"], 50), c=colours[r["set"]],
+                   marker="o" if r["accepted"] else "x")
+        ax.scatter(r["shift_mm"], min(r["p2p_max_mm"], 50), c="grey", marker=".")
+    ax.axhline(TARGET_MAX_MM, ls="--", c="k", lw=0.8)
+    ax.set(yscale="log", xlabel="true shift (mm)", ylabel="max vertex error (mm, capped 50)",
+           title="ours (o accepted, x rejected) vs p2p (grey)")
+    ax = axes[1]
+    local = [r for r in rows if r["set"] == "local"]
+    ax.bar(range(len(local)), [r["total_ms"] for r in local], color="tab:blue")
+    ax.axhline(500, ls="--", c="k", lw=0.8)
+    ax.set(xlabel="local scene", ylabel="end-to-end ms (5 frames)", title="speed")
+    ax = axes[2]
+    milk = [r for r in real if r["name"].startswith("milk")]
+    ax.scatter([r["start_mm"] for r in milk], [r["max_mm"] for r in milk], label="ours")
+    ax.scatter([r["start_mm"] for r in milk], [r["p2p_max_mm"] for r in milk], label="p2p")
+    ax.set(yscale="log" if milk else "linear", xlabel="start displacement (mm)", ylabel="max vertex error (mm)",
+           title="real: milk carton (truth = identity)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="a few scenes per set")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results")
+    ap.add_argument("--sets", default="local,global,weak,adversarial,real")
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    scenes_dir = args.out / f"scenes_seed{args.seed}"
+    sets = set(args.sets.split(","))
+    rows = []
+    for spec in scene_specs(args.quick, args.seed):
+        if spec["set"] not in sets:
+            continue
+        r = run_simulated(spec, scenes_dir)
+        rows.append(r)
+        flag = "ACC" if r["accepted"] else "rej"
+        print(f"{r['name']:<28} {flag} mean {r['mean_mm']:7.3f} max {r['max_mm']:7.3f} mm "
+              f"rot {r['rot_deg']:6.3f} deg | p2p max {r['p2p_max_mm']:7.2f} | fit "
+              f"{r['fitness']:.2f} rmse {r['rmse_mm']:.2f} | {r['total_ms']:5.0f} ms "
+              f"{r['method']} {'; '.join(r['reasons'])[:80]}", flush=True)
+    real = run_real(args.quick) if "real" in sets else []
+    for r in real:
+        print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()})
+    summary = summarize(rows)
+    print(json.dumps(summary, indent=1))
+    (args.out / "pose_bench.json").write_text(json.dumps(
+        {"quick": args.quick, "seed": args.seed, "summary": summary, "scenes": rows,
+         "real": real}, indent=1, default=float))
+    figure(rows, real, args.out / "pose_bench.png")
+    print(f"wrote {args.out / 'pose_bench.json'} and pose_bench.png")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,213 @@
+"""Simulated scenes with ground truth: table, part at C · nominal, distractors, clamp, frames.
+
+Scene folder layout (the contract the pose core and benchmarks read)::
+
+    frame_000.npy ...    (H, W, 3) float32, camera coordinates, metres, NaN = no return
+    calibration.json     {"matrix": T_base_camera, 4x4 row-major, metres}
+    ground_truth.json    {"matrix": C, 4x4}, measured = C · nominal, base frame
+    scene.json           {"part", "model": "model.stl", "units": "mm", "frames", "seed", ...}
+    model.stl            the part's nominal STL (mm, base frame)
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import shutil
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+
+from cad.camera import WORK_AREA_CENTER_M, DepthCamera, Intrinsics, NoiseModel, default_camera_pose
+from cad.errors import SceneError
+from cad.mesh import as_pose, load_mesh
+from cad.parts import SAMPLE_PARTS, sample_part_path
+from cad.scene_objects import clamp_for, distractors_for, occluder_for, table_meshes
+
+log = logging.getLogger(__name__)
+
+SCENE_VERSION = 1
+
+
+def displacement(dx_m: float, dy_m: float, dz_m: float, yaw_rad: float,
+                 center_m: tuple[float, float, float] | np.ndarray = WORK_AREA_CENTER_M
+                 ) -> np.ndarray:
+    """C (4x4): rotate by ``yaw_rad`` about the vertical through ``center_m``, then translate."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    p = np.asarray(center_m, dtype=np.float64)
+    C = np.eye(4)
+    C[:3, :3] = R
+    C[:3, 3] = p - R @ p + np.array([dx_m, dy_m, dz_m])
+    return C
+
+
+def random_displacement(rng: np.random.Generator, max_translation_m: float,
+                        max_rotation_rad: float, *, max_z_m: float | None = None,
+                        center_m: tuple[float, float, float] | np.ndarray = WORK_AREA_CENTER_M
+                        ) -> np.ndarray:
+    """A random C (4x4, base frame, metres): x, y uniform in ±max_translation_m, z in ±max_z_m
+    (default min(5 % of max_translation_m, 2 mm)), yaw uniform in ±max_rotation_rad about the
+    vertical through ``center_m`` (the sample parts' footprint centre by default)."""
+    if max_translation_m < 0 or max_rotation_rad < 0:
+        raise ValueError("random_displacement: bounds must be non-negative")
+    zmax = min(0.05 * max_translation_m, 0.002) if max_z_m is None else max_z_m
+    dx, dy = rng.uniform(-max_translation_m, max_translation_m, 2)
+    dz = rng.uniform(-zmax, zmax) if zmax > 0 else 0.0
+    yaw = rng.uniform(-max_rotation_rad, max_rotation_rad) if max_rotation_rad > 0 else 0.0
+    return displacement(float(dx), float(dy), float(dz), float(yaw), center_m)
+
+
+@dataclass
+class Scene:
+    """A loaded scene folder."""
+
+    path: Path
+    frames: list[np.ndarray]
+    T_base_camera: np.ndarray
+    C_true: np.ndarray
+    model_path: Path
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def part(self) -> str:
+        """Name of the part the scene claims to show."""
+        return str(self.meta.get("part", ""))
+
+
+def _resolve_part(part: str | Path, units: str) -> tuple[str, Path, trimesh.Trimesh]:
+    if isinstance(part, str) and part in SAMPLE_PARTS:
+        path = sample_part_path(part)
+        return part, path, load_mesh(path, "mm")
+    path = Path(part)
+    if not path.exists() and isinstance(part, str) and "/" not in part and "." not in part:
+        raise ValueError(f"unknown sample part {part!r} (known: {', '.join(SAMPLE_PARTS)})")
+    return path.stem, path, load_mesh(path, units)
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    path.write_text(json.dumps(data, indent=2) + "\n")
+
+
+def write_scene(out_dir: str | Path, part: str | Path = "bracket", C: np.ndarray | None = None,
+                n_frames: int = 5, seed: int = 0, noise: NoiseModel | str = "kinect_v2", *,
+                units: str = "mm", T_base_camera: np.ndarray | None = None,
+                intrinsics: Intrinsics | None = None, distractors: int = 2, clamp: bool = True,
+                missing_part: bool = False, swap_part: str | None = None,
+                occlusion: float = 0.0) -> Path:
+    """Render a scene folder (layout in this module's docstring); returns its path.
+
+    ``part`` is a sample part name or a mesh file (``units``, base frame, nominal placement);
+    ``C`` (4x4, default identity) moves it: measured = C · nominal. ``missing_part`` leaves the
+    part out, ``swap_part`` renders that other sample part instead, ``occlusion`` (0-1) hides
+    about that share of the part behind a panel; ground_truth.json always holds C.
+    """
+    out = Path(out_dir)
+    if n_frames < 1:
+        raise ValueError(f"write_scene: n_frames must be at least 1, got {n_frames}")
+    if not 0.0 <= occlusion < 1.0:
+        raise ValueError(f"write_scene: occlusion must be in [0, 1), got {occlusion}")
+    if swap_part is not None and swap_part not in SAMPLE_PARTS:
+        raise ValueError(f"unknown swap part {swap_part!r} (known: {', '.join(SAMPLE_PARTS)})")
+    noise_model = NoiseModel.named(noise) if isinstance(noise, str) else noise
+    C = np.eye(4) if C is None else as_pose(C, "C")
+    T_bc = default_camera_pose() if T_base_camera is None else as_pose(T_base_camera,
+                                                                       "T_base_camera")
+    K = intrinsics or Intrinsics.kinect_v2()
+    name, model_path, nominal = _resolve_part(part, units)
+
+    layout_ss, *frame_ss = np.random.SeedSequence(seed).spawn(n_frames + 1)
+    layout_rng = np.random.default_rng(layout_ss)
+    rendered = None if missing_part else (swap_part or name)
+    measured = nominal.copy().apply_transform(C)  # where the named part actually is
+    shown = (load_mesh(sample_part_path(swap_part), "mm").apply_transform(C)
+             if swap_part and not missing_part else measured)
+    meshes = table_meshes()
+    if rendered is not None:
+        meshes.append(shown)
+    if clamp:
+        meshes += clamp_for(measured, layout_rng)
+    meshes += distractors_for(measured, distractors, layout_rng)
+    if occlusion > 0 and rendered is not None:
+        meshes += occluder_for(shown, meshes, occlusion, T_bc, K)
+
+    out.mkdir(parents=True, exist_ok=True)
+    camera = DepthCamera(K, noise_model)
+    names = []
+    for i, ss in enumerate(frame_ss):
+        frame = camera.render(meshes, T_bc, np.random.default_rng(ss))
+        fname = f"frame_{i:03d}.npy"
+        np.save(out / fname, frame)
+        names.append(fname)
+    if model_path.suffix.lower() == ".stl" and units == "mm":
+        shutil.copyfile(model_path, out / "model.stl")
+    else:
+        nominal.copy().apply_scale(1e3).export(out / "model.stl", file_type="stl")
+    _write_json(out / "calibration.json", {"matrix": T_bc.tolist()})
+    _write_json(out / "ground_truth.json", {"matrix": C.tolist()})
+    _write_json(out / "scene.json", {
+        "version": SCENE_VERSION, "part": name, "model": "model.stl", "units": "mm",
+        "frames": names, "seed": seed, "rendered_part": rendered, "missing_part": missing_part,
+        "swapped_part": swap_part, "occlusion": occlusion, "distractors": distractors,
+        "clamp": clamp, "source_model": str(model_path), "noise": asdict(noise_model),
+        "intrinsics": asdict(K),
+    })
+    log.info("scene %s: part %s (rendered %s), %d frames, seed %d", out, name, rendered,
+             n_frames, seed)
+    return out
+
+
+def _read_json(folder: Path, name: str) -> dict[str, Any]:
+    path = folder / name
+    if not path.is_file():
+        raise SceneError(f"{folder}: missing {name}")
+    try:
+        data = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise SceneError(f"{path}: not valid JSON ({exc})") from exc
+    if not isinstance(data, dict):
+        raise SceneError(f"{path}: expected a JSON object")
+    return data
+
+
+def _matrix(folder: Path, name: str) -> np.ndarray:
+    data = _read_json(folder, name)
+    try:
+        return as_pose(data["matrix"], f"{folder / name}")
+    except KeyError as exc:
+        raise SceneError(f"{folder / name}: no 'matrix' key") from exc
+    except (ValueError, TypeError) as exc:
+        raise SceneError(str(exc)) from exc
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Load a scene folder written by write_scene; SceneError names what is missing or bad."""
+    folder = Path(path)
+    if not folder.is_dir():
+        raise SceneError(f"{folder}: not a scene folder (no such directory)")
+    meta = _read_json(folder, "scene.json")
+    T_bc = _matrix(folder, "calibration.json")
+    C = _matrix(folder, "ground_truth.json")
+    names = meta.get("frames")
+    if not isinstance(names, list) or not names:
+        raise SceneError(f"{folder}/scene.json: 'frames' must be a non-empty list")
+    frames = []
+    for fname in names:
+        fpath = folder / str(fname)
+        if not fpath.is_file():
+            raise SceneError(f"{folder}: missing frame {fname}")
+        try:
+            arr = np.load(fpath, allow_pickle=False)
+        except (ValueError, OSError) as exc:
+            raise SceneError(f"{fpath}: not a .npy array ({exc})") from exc
+        if arr.ndim != 3 or arr.shape[2] != 3:
+            raise SceneError(f"{fpath}: expected (H, W, 3), got {arr.shape}")
+        frames.append(arr)
+    model = folder / str(meta.get("model", "model.stl"))
+    if not model.is_file():
+        raise SceneError(f"{folder}: missing model {model.name}")
+    return Scene(folder, frames, T_bc, C, model, meta)

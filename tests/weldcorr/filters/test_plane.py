@@ -1,0 +1,66 @@
+"""Supporting-plane removal: the table goes, the part stays, a part's own face is not the table."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from weldcorr.filters.plane import find_support_plane, remove_plane
+
+
+def _table_and_box(rng, table_z=0.0, n_table=6000):
+    table = np.column_stack([rng.uniform(-0.3, 0.3, n_table), rng.uniform(-0.3, 0.3, n_table),
+                             table_z + rng.normal(scale=5e-4, size=n_table)])
+    # a 100 x 100 x 40 mm box on the table: its large top face at z = 0.04
+    top = np.column_stack([rng.uniform(-0.05, 0.05, 3000), rng.uniform(-0.05, 0.05, 3000),
+                           np.full(3000, table_z + 0.04)])
+    side = np.column_stack([np.full(800, 0.05), rng.uniform(-0.05, 0.05, 800),
+                            table_z + rng.uniform(0.0, 0.04, 800)])
+    return table, top, side
+
+
+def test_table_removed_part_kept():
+    rng = np.random.default_rng(0)
+    table, top, side = _table_and_box(rng)
+    pts = np.vstack([table, top, side])
+    plane = find_support_plane(pts, 0.004, reference_point=np.array([0, 0, 0.0]),
+                               part_point=np.array([0, 0, 0.02]))
+    assert plane is not None
+    assert abs(plane.normal[2]) > 0.999 and abs(plane.d) < 1e-3
+    out = remove_plane(pts, plane, 0.004)
+    assert np.all(out[:, 2] > 0.004)
+    assert np.count_nonzero(out[:, 2] == 0.04) == len(top)
+
+
+def test_large_part_face_is_not_taken_for_the_table():
+    rng = np.random.default_rng(1)
+    table, top, side = _table_and_box(rng, n_table=800)  # top face has more points than table
+    pts = np.vstack([table, top, side])
+    plane = find_support_plane(pts, 0.004, reference_point=np.array([0, 0, 0.0]),
+                               max_offset_m=0.02, part_point=np.array([0, 0, 0.02]))
+    assert plane is not None and abs(plane.d) < 2e-3
+    out = remove_plane(pts, plane, 0.004)
+    assert np.count_nonzero(out[:, 2] == 0.04) == len(top)
+
+
+def test_no_plane_near_the_part_bottom_removes_nothing():
+    rng = np.random.default_rng(2)
+    _, top, side = _table_and_box(rng)
+    pts = np.vstack([top, side])
+    plane = find_support_plane(pts, 0.004, reference_point=np.array([0, 0, -0.2]),
+                               part_point=np.array([0, 0, 0.02]))
+    assert plane is None
+    assert len(remove_plane(pts, plane, 0.004)) == len(pts)
+
+
+def test_tilted_table_is_found_without_expected_normal():
+    rng = np.random.default_rng(3)
+    table, top, side = _table_and_box(rng)
+    pts = np.vstack([table, top, side])
+    a = np.radians(30)
+    R = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    tilted = pts @ R.T
+    assert find_support_plane(tilted, 0.004, reference_point=np.zeros(3)) is None
+    plane = find_support_plane(tilted, 0.004, expected_normal=None,
+                               part_point=R @ np.array([0, 0, 0.02]))
+    assert plane is not None
+    np.testing.assert_allclose(np.abs(plane.normal), np.abs(R[:, 2]), atol=1e-2)

@@ -1,0 +1,42 @@
+"""Global initialization: FPFH + RANSAC finds displacements the local ICP cannot bridge."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tests.weldcorr.registration.synthetic import CAMERA, scene_of, vertex_errors, yaw_about
+from weldcorr.config.registration import GlobalInitConfig, RegistrationConfig
+from weldcorr.registration import align
+from weldcorr.registration.geometry import voxel_downsample
+
+NEVER = GlobalInitConfig(mode="never")
+
+
+def test_global_init_recovers_large_displacement(part):
+    mesh, pts, normals = part
+    C = yaw_about(np.radians(40.0), mesh.vertices.mean(axis=0), (-0.13, 0.12, 0.0))
+    scene, _ = voxel_downsample(scene_of(mesh, C, 51), 0.002)
+    # Without the centroid start the local ICP alone cannot bridge this displacement.
+    cfg = RegistrationConfig(centroid_start=False)
+    local = align(pts, normals, scene, cfg.model_copy(update={"global_init": NEVER}))
+    assert vertex_errors(mesh.vertices, C, local.T).max() > 5e-3
+    result = align(pts, normals, scene, cfg, viewpoint=CAMERA)
+    err = vertex_errors(mesh.vertices, C, result.T)
+    assert result.used_global
+    assert result.method.startswith("global+")
+    assert err.mean() < 0.3e-3 and err.max() < 1.0e-3, (err.mean(), err.max())
+
+
+def test_accept_callback_triggers_global_search(part):
+    mesh, pts, normals = part
+    C = yaw_about(np.radians(2.0), mesh.vertices.mean(axis=0), (0.01, 0.0, 0.0))
+    scene, _ = voxel_downsample(scene_of(mesh, C, 52), 0.002)
+    seen = []
+
+    def never(result):
+        seen.append(result.used_global)
+        return False
+
+    result = align(pts, normals, scene, RegistrationConfig(), accept=never)
+    assert seen[0] is False and True in seen  # local judged first, then global candidates
+    assert vertex_errors(mesh.vertices, C, result.T).max() < 1.0e-3  # the better one is kept

@@ -1,0 +1,115 @@
+"""Deployment files: docker-compose.yml validates, the example cell.toml loads, `weldcorr demo`
+and `weldcorr serve --check` work from the command line."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+def test_compose_file_validates():
+    tool = shutil.which("docker-compose")
+    if tool is None:
+        pytest.skip("docker-compose (Debian package) is not installed; ./scripts/setup adds it")
+    res = subprocess.run([tool, "-f", str(ROOT / "docker-compose.yml"), "config", "-q"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    full = subprocess.run([tool, "-f", str(ROOT / "docker-compose.yml"), "config"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert "healthcheck" in full.stdout and "fake-controller" in full.stdout
+    assert "/etc/weldcorr/cell.toml" in full.stdout
+
+
+def test_compose_validation_catches_a_broken_file(tmp_path):
+    tool = shutil.which("docker-compose")
+    if tool is None:
+        pytest.skip("docker-compose (Debian package) is not installed; ./scripts/setup adds it")
+    bad = tmp_path / "docker-compose.yml"
+    bad.write_text((ROOT / "docker-compose.yml").read_text().replace("interval: 10s",
+                                                                     "interval: [10s]", 1))
+    res = subprocess.run([tool, "-f", str(bad), "config", "-q"], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode != 0
+
+
+def test_dockerfile_installs_the_system_libraries():
+    text = (ROOT / "Dockerfile").read_text()
+    assert "libusb-1.0-0" in text and "libgomp1" in text
+
+
+def _weldcorr(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "weldcorr", *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_example_config_checks_and_bad_config_is_one_clear_line(tmp_path):
+    ok = _weldcorr("serve", "--config", "examples/cell.toml", "--check", timeout=60)
+    assert ok.returncode == 0, ok.stderr
+    assert "configuration ok" in ok.stdout
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[controller]\nport = 99999\n")
+    res = _weldcorr("serve", "--config", str(bad), "--check", timeout=60)
+    assert res.returncode == 2
+    assert "controller.port" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_demo_runs_a_full_cycle(tmp_path):
+    preview = tmp_path / "preview.png"
+    res = _weldcorr("demo", "--seed", "3", "--preview", str(preview),
+                    "--data-dir", str(tmp_path / "data"))
+    assert res.returncode == 0, res.stdout + res.stderr
+    out = res.stdout
+    assert "accepted" in out and "sent as CORR_SEQ = 1" in out
+    assert "CORR_VALID   TRUE" in out
+    assert preview.read_bytes().startswith(b"\x89PNG")
+    assert (tmp_path / "data" / "weldcorr.db").is_file()
+
+
+def test_serve_command_answers_on_the_port_it_prints(tmp_path):
+    import re
+    import signal
+
+    import httpx
+
+    cfg = tmp_path / "cell.toml"
+    cfg.write_text('data_dir = "data"\n[api]\nport = 0\n[parts.bracket]\n'
+                   'model = "sample:bracket"\n')
+    proc = subprocess.Popen([sys.executable, "-m", "weldcorr", "serve", "--config", str(cfg)],
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        line = proc.stdout.readline()
+        m = re.search(r"http://127\.0\.0\.1:(\d+)/", line)
+        assert m, line + proc.stderr.read() if proc.poll() is not None else line
+        url = f"http://127.0.0.1:{m.group(1)}"
+        for _ in range(200):
+            try:
+                res = httpx.get(url + "/health", timeout=1)
+                break
+            except httpx.TransportError:
+                if proc.poll() is not None:
+                    pytest.fail(proc.stderr.read())
+                import time
+
+                time.sleep(0.1)
+        assert res.status_code == 200 and res.json()["status"] == "ok"
+        assert httpx.get(url + "/status", timeout=5).status_code == 401
+        token = (tmp_path / "data" / "api-token").read_text().strip()
+        st = httpx.get(url + "/status", headers={"Authorization": f"Bearer {token}"}, timeout=10)
+        assert st.status_code == 200 and st.json()["controller"]["address"] == "127.0.0.1:7000"
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
+    assert (tmp_path / "data" / "weldcorr.db").is_file()

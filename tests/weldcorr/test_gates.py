@@ -1,0 +1,83 @@
+"""Quality gates: every failed gate is listed with its figures; anything non-finite fails closed."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from weldcorr.config.gates import GatesConfig
+from weldcorr.gates import evaluate
+from weldcorr.registration.result import Constraint, RegistrationResult
+
+CENTRE = np.array([0.8, 0.0, 0.05])
+
+
+def _constraint(values=(0.05, 0.1, 0.2, 0.3, 0.4, 0.5)) -> Constraint:
+    return Constraint(tuple(values), np.eye(6), tuple(values), (), 0.1, 0.01)
+
+
+def _result(T=None, fitness=0.95, rmse_m=0.0006, constraint=None) -> RegistrationResult:
+    return RegistrationResult(np.eye(4) if T is None else T, fitness, rmse_m,
+                              constraint or _constraint(), "native", 10, False, {}, True, CENTRE)
+
+
+def _yaw_about_centre(deg: float, shift_m=(0.0, 0.0, 0.0)) -> np.ndarray:
+    a = math.radians(deg)
+    R = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = CENTRE - R @ CENTRE + np.asarray(shift_m)
+    return T
+
+
+def test_good_result_is_accepted():
+    verdict = evaluate(_result(_yaw_about_centre(10.0, (0.03, -0.02, 0.0))), GatesConfig())
+    assert verdict.accepted and verdict.reasons == ()
+
+
+def test_translation_is_measured_at_the_part_centre():
+    # 15 deg about the part centre 0.8 m from the base origin: C's own translation is ~209 mm,
+    # but the part moves 0 mm; the gate must judge the part's motion.
+    T = _yaw_about_centre(15.0)
+    assert np.linalg.norm(T[:3, 3]) > 0.2
+    assert evaluate(_result(T), GatesConfig(max_translation_mm=50)).accepted
+
+
+def test_every_failed_gate_is_listed_with_figures():
+    cfg = GatesConfig(max_translation_mm=50, max_rotation_deg=10, min_fitness=0.8,
+                      max_rmse_mm=1.0, min_constraint=0.01)
+    weak = Constraint((0.001, 0.1, 0.2, 0.3, 0.4, 0.5), np.eye(6), (0.0,) * 6,
+                      ("rotation about x",), 0.1, 0.01)
+    res = _result(_yaw_about_centre(20.0, (0.1, 0.0, 0.0)), fitness=0.5, rmse_m=0.002,
+                  constraint=weak)
+    verdict = evaluate(res, cfg)
+    assert not verdict.accepted
+    text = " | ".join(verdict.reasons)
+    assert len(verdict.reasons) == 5, text
+    assert "translation 100.0 mm" in text and "max 50 mm" in text
+    assert "rotation 20.00 deg > max 10 deg" in text
+    assert "fitness 0.500 < min 0.8" in text
+    assert "inlier RMSE 2.00 mm > max 1 mm" in text
+    assert "rotation about x (0.0010)" in text
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "expected"),
+    [
+        ({"T": np.full((4, 4), np.nan)}, "not a finite 4x4"),
+        ({"fitness": float("nan")}, "fitness is not a number"),
+        ({"rmse_m": float("nan")}, "RMSE is not a number"),
+        ({"constraint": Constraint.unknown()}, "constraint is unknown"),
+        ({"T": np.diag([1.0, 1.0, -1.0, 1.0])}, "not orthonormal"),
+    ],
+)
+def test_non_finite_or_invalid_figures_fail_closed(kwargs, expected):
+    verdict = evaluate(_result(**kwargs), GatesConfig())
+    assert not verdict.accepted
+    assert any(expected in r for r in verdict.reasons), verdict.reasons
+
+
+def test_default_config_is_used_when_none_given():
+    assert not evaluate(_result(fitness=0.1)).accepted

@@ -1,0 +1,145 @@
+"""End-to-end pose pipeline on a simulated scene (cad.scene) and on real Kinect data."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import open3d as o3d
+import pytest
+
+from weldcorr.config.pipeline import PipelineConfig
+from weldcorr.errors import InputError
+from weldcorr.frames import read_frame
+from weldcorr.kuka import kuka_from_matrix, matrix_from_kuka
+from weldcorr.pipeline import AlignmentResult, PartModel, run_alignment
+
+STAGES = ("median", "model", "to_base", "roi", "plane", "voxel", "outliers", "mls",
+          "registration", "gates", "total")
+
+
+def vertex_errors_mm(part: PartModel, C_est: np.ndarray, C_true: np.ndarray) -> np.ndarray:
+    V = part.vertices
+    return np.linalg.norm((V @ C_est[:3, :3].T + C_est[:3, 3])
+                          - (V @ C_true[:3, :3].T + C_true[:3, 3]), axis=1) * 1e3
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    from cad.scene import displacement, load_scene, write_scene
+
+    C = displacement(0.03, -0.02, 0.0, math.radians(8.0), (0.8, 0.0, 0.0))
+    path = write_scene(tmp_path_factory.mktemp("scene") / "s", part="bracket", C=C,
+                       n_frames=5, seed=5, noise="kinect_v2")
+    return load_scene(path)
+
+
+@pytest.fixture(scope="module")
+def aligned(scene):
+    part = PartModel.load(scene.model_path)
+    stages: list[str] = []
+    result = run_alignment(part, scene.frames, scene.T_base_camera, PipelineConfig(),
+                           progress=stages.append)
+    return part, result, stages
+
+
+def test_synthetic_scene_is_found_accurately(scene, aligned):
+    part, result, stages = aligned
+    assert result.accepted, result.reasons
+    err = vertex_errors_mm(part, result.correction, scene.C_true)
+    assert err.mean() < 1.0 and err.max() < 2.0  # smoke; the 0.3 mm target lives in bench/
+    assert result.kuka == kuka_from_matrix(result.correction)
+    assert result.fitness > 0.7 and 0 < result.rmse_m < 0.003
+    assert len(result.constraint) == 6
+    assert set(STAGES) <= set(result.timings_ms)
+    assert stages[:3] == ["median", "model", "to_base"] and "registration" in stages
+
+
+def test_to_json_is_the_align_contract(aligned):
+    _, result, _ = aligned
+    data = json.loads(json.dumps(result.to_json(), allow_nan=False))
+    assert set(data) == {"accepted", "reasons", "correction", "quality", "timings_ms"}
+    assert data["accepted"] is True and data["reasons"] == []
+    assert set(data["correction"]) == {"matrix", "kuka"}
+    np.testing.assert_allclose(data["correction"]["matrix"], result.correction)
+    assert set(data["correction"]["kuka"]) == set("xyzabc")
+    np.testing.assert_allclose(
+        matrix_from_kuka(*(data["correction"]["kuka"][k] for k in "xyzabc")),
+        result.correction, atol=1e-9)
+    assert set(data["quality"]) == {"fitness", "rmse_mm", "constraint"}
+    assert data["quality"]["rmse_mm"] == pytest.approx(result.rmse_m * 1e3)
+    assert all(isinstance(v, float) for v in data["timings_ms"].values())
+
+
+def test_model_samples_cached_per_calibration(scene):
+    part = PartModel.load(scene.model_path)
+    cfg = PipelineConfig().model
+    a = part.samples(cfg, scene.T_base_camera)
+    assert part.samples(cfg, scene.T_base_camera) is a
+    moved = scene.T_base_camera.copy()
+    moved[0, 3] += 0.05
+    b = part.samples(cfg, moved)
+    assert b is not a and len(b[0]) == cfg.samples
+    whole = part.samples(cfg, None)  # no calibration: the whole surface
+    assert np.ptp(whole[0][:, 2]) > np.ptp(a[0][:, 2]) * 0.9
+
+
+def test_missing_part_is_rejected_with_reasons(tmp_path):
+    from cad.scene import load_scene, write_scene
+
+    sc = load_scene(write_scene(tmp_path / "m", part="bracket", n_frames=2, seed=3,
+                                noise="kinect_v2", missing_part=True, distractors=0,
+                                clamp=False))
+    result = run_alignment(PartModel.load(sc.model_path), sc.frames, sc.T_base_camera)
+    assert not result.accepted and result.reasons
+    data = json.loads(json.dumps(result.to_json(), allow_nan=False))
+    assert data["accepted"] is False and data["reasons"]
+
+
+def test_empty_scene_after_filters_is_rejected_without_registration():
+    part = PartModel(path=None, units="m", cloud=np.random.default_rng(0).uniform(0, 0.1, (500, 3)))
+    far = np.full((200, 3), 5.0) + np.random.default_rng(1).normal(size=(200, 3)) * 0.01
+    result = run_alignment(part, [far], None)
+    assert not result.accepted
+    assert "points after filtering" in result.reasons[0]
+    assert "registration" not in result.timings_ms
+    assert result.to_json()["correction"] == {"matrix": None, "kuka": None}
+    assert isinstance(result, AlignmentResult)
+
+
+@pytest.mark.parametrize(("name", "content", "words"), [
+    ("m.stl", "solid x\nendsolid x\n", "model"),
+    ("m.step", "ISO-10303", "unsupported format"),
+    ("m.npy", None, "has 3 points"),
+])
+def test_bad_models(tmp_path, name, content, words):
+    path = tmp_path / name
+    if content is None:
+        np.save(path, np.eye(3))
+    else:
+        path.write_text(content)
+    with pytest.raises(InputError) as exc:
+        PartModel.load(path)
+    assert words in str(exc.value)
+
+
+def test_point_cloud_model_with_wrong_units_is_refused(real_data):
+    with pytest.raises(InputError, match="model-units"):
+        PartModel.load(real_data / "pcl_correspondence_grouping" / "milk.pcd", units="mm")
+
+
+def test_real_kinect_milk_carton_from_displaced_pose(real_data, tmp_path):
+    """milk.pcd is an untransformed crop of the scene: the truth is the identity."""
+    folder = real_data / "pcl_correspondence_grouping"
+    milk = np.asarray(o3d.io.read_point_cloud(str(folder / "milk.pcd")).points)
+    c = milk.mean(axis=0)
+    D = matrix_from_kuka(15, -10, 8, 6, -3, 2)  # displaced about the carton's centre
+    D[:3, 3] += c - D[:3, :3] @ c
+    np.save(tmp_path / "milk_displaced.npy", milk @ D[:3, :3].T + D[:3, 3])
+    part = PartModel.load(tmp_path / "milk_displaced.npy", units="m")
+    frame = read_frame(folder / "milk_cartoon_all_small_clorox.pcd")
+    result = run_alignment(part, [frame], None, PipelineConfig())
+    assert result.accepted, result.reasons
+    err = vertex_errors_mm(part, result.correction, np.linalg.inv(D))
+    assert err.mean() < 0.3 and err.max() < 1.0

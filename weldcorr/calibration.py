@@ -1,0 +1,91 @@
+"""Camera calibration: ``T_base_camera`` (maps camera coordinates into robot base coordinates).
+
+Two sources: a JSON file ``{"matrix": [[...], [...], [...], [...]]}`` (metres, row-major), or a
+KUKA pose X Y Z A B C (mm, degrees), e.g. ``{"kuka": {"x": .., "y": .., "z": .., "a": .., "b": ..,
+"c": ..}}`` in the same JSON file. Every matrix is validated: 4x4, finite, orthonormal rotation
+with determinant +1, last row 0 0 0 1.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from weldcorr.errors import InputError
+from weldcorr.kuka import matrix_from_kuka
+
+ORTHONORMAL_TOL = 1e-6
+_KUKA_KEYS = ("x", "y", "z", "a", "b", "c")
+
+
+def validate_transform(T: object, source: str = "calibration") -> np.ndarray:
+    """Check a rigid 4x4 transform (metres); returns it as float64. InputError names ``source``."""
+    try:
+        M = np.asarray(T, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{source}: matrix is not numeric ({exc})") from None
+    if M.shape != (4, 4):
+        raise InputError(f"{source}: matrix must be 4x4, got shape {M.shape}")
+    if not np.all(np.isfinite(M)):
+        raise InputError(f"{source}: matrix has non-finite entries")
+    if not np.allclose(M[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
+        raise InputError(f"{source}: last row must be 0 0 0 1, got {M[3].tolist()}")
+    R = M[:3, :3]
+    err = float(np.max(np.abs(R.T @ R - np.eye(3))))
+    if err > ORTHONORMAL_TOL:
+        raise InputError(f"{source}: rotation is not orthonormal (max |R^T R - I| = {err:.2e})")
+    det = float(np.linalg.det(R))
+    if det < 0:
+        raise InputError(f"{source}: rotation has determinant {det:+.6f} (a reflection), need +1")
+    return M
+
+
+def calibration_from_kuka(
+    x_mm: float, y_mm: float, z_mm: float, a_deg: float, b_deg: float, c_deg: float
+) -> np.ndarray:
+    """``T_base_camera`` (metres) from the camera pose as KUKA X Y Z A B C (mm, degrees)."""
+    try:
+        T = matrix_from_kuka(x_mm, y_mm, z_mm, a_deg, b_deg, c_deg)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"calibration: bad KUKA pose ({exc})") from None
+    return validate_transform(T, "calibration (KUKA pose)")
+
+
+def calibration_from_dict(data: object, source: str = "calibration") -> np.ndarray:
+    """``T_base_camera`` from a parsed JSON object with a "matrix" or a "kuka" entry."""
+    if not isinstance(data, dict):
+        raise InputError(f"{source}: expected a JSON object with a 'matrix' or 'kuka' entry")
+    if "matrix" in data:
+        return validate_transform(data["matrix"], source)
+    if "kuka" in data:
+        pose = data["kuka"]
+        if not isinstance(pose, dict) or any(k not in pose for k in _KUKA_KEYS):
+            raise InputError(f"{source}: 'kuka' must have the keys x y z (mm) a b c (deg)")
+        try:
+            values = [float(pose[k]) for k in _KUKA_KEYS]
+        except (TypeError, ValueError):
+            raise InputError(f"{source}: 'kuka' values must be numbers") from None
+        try:
+            T = matrix_from_kuka(*values)
+        except ValueError as exc:
+            raise InputError(f"{source}: {exc}") from None
+        return validate_transform(T, source)
+    raise InputError(f"{source}: no 'matrix' (4x4, metres) or 'kuka' (x y z a b c) entry")
+
+
+def load_calibration(path: str | Path) -> np.ndarray:
+    """Read ``T_base_camera`` (4x4, metres) from a JSON calibration file and validate it."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"calibration file {p} does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"calibration file {p} cannot be read: {exc}") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"calibration file {p} is not valid JSON: {exc}") from None
+    return calibration_from_dict(data, f"calibration file {p}")

@@ -1,0 +1,132 @@
+"""``weldcorr demo``: the whole loop on one machine with no hardware.
+
+Starts a fake controller and the service (synthetic camera) on loopback, runs a cycle through
+the HTTP API (capture, align, send), prints the correction, the quality figures and the
+controller's variables after the send, writes the preview picture and says where the page is.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import secrets
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from weldcorr.errors import ControllerError, InputError, WeldcorrError
+
+
+def say(text: str) -> None:
+    """One line of the command's output on stdout (flushed: the user watches it live)."""
+    sys.stdout.write(text + "\n")
+    sys.stdout.flush()
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "demo", help="run capture, align and send against a fake controller (no hardware)",
+        description="Start a fake controller and the service with the synthetic camera on "
+        "127.0.0.1, run one full cycle through the HTTP API and print what the robot got.")
+    p.add_argument("--part", default=None, help="sample part (bracket, tframe, pipe)")
+    p.add_argument("--port", type=int, default=0, help="service port (default: any free)")
+    p.add_argument("--controller-port", type=int, default=0, help="fake controller port")
+    p.add_argument("--data-dir", type=Path, help="where the service keeps its record "
+                   "(default: a temporary folder)")
+    p.add_argument("--preview", type=Path, default=Path("weldcorr-demo-preview.png"),
+                   help="where to write the preview picture")
+    p.add_argument("--seed", type=int, default=None, help="seed of the synthetic displacement")
+    p.add_argument("--mode", choices=("reals", "frame"), default="reals",
+                   help="correction variables: six REALs or one FRAME")
+    p.add_argument("--keep-running", action="store_true",
+                   help="leave the service and fake controller up until Ctrl-C")
+    p.set_defaults(func=run)
+
+
+def _check(res: Any, what: str) -> dict[str, Any]:
+    if res.status_code >= 400:
+        try:
+            detail = res.json().get("detail")
+        except ValueError:
+            detail = res.text[:200]
+        err = ControllerError if res.status_code == 502 else WeldcorrError
+        raise err(f"{what} failed: HTTP {res.status_code}: {detail}")
+    return res.json()
+
+
+def run(args: argparse.Namespace) -> int:
+    import httpx
+
+    from fake_controller.server import running_in_thread
+    from weldcorr.config.cell import load_cell_config
+    from weldcorr.service.app import create_app
+    from weldcorr.service.server import serve_in_thread
+
+    token = secrets.token_urlsafe(24)
+    with contextlib.ExitStack() as stack:
+        data_dir = args.data_dir or Path(stack.enter_context(
+            tempfile.TemporaryDirectory(prefix="weldcorr-demo-")))
+        fake = stack.enter_context(running_in_thread(host="127.0.0.1", port=args.controller_port))
+        cam: dict[str, Any] = {"source": "synthetic", "seed": args.seed}
+        if args.part:
+            cam["part"] = args.part
+        cfg = load_cell_config(
+            None, name="demo", camera=cam, data_dir=str(data_dir),
+            controller={"host": "127.0.0.1", "port": fake.port,
+                        "variables": {"mode": args.mode}},
+            api={"tokens": [{"name": "demo-operator", "token": token, "role": "operator"}]},
+            **({"default_part": args.part} if args.part else {}))
+        try:
+            url = stack.enter_context(serve_in_thread(create_app(cfg), "127.0.0.1", args.port))
+        except RuntimeError as exc:
+            raise InputError(f"the service did not start: {exc}") from None
+        say(f"fake controller on 127.0.0.1:{fake.port}; service on {url} (data in {data_dir})")
+        headers = {"Authorization": f"Bearer {token}"}
+        with httpx.Client(base_url=url, headers=headers, timeout=120.0) as http:
+            t0 = time.perf_counter()
+            out = _check(http.post("/cycle", json={"send": True}), "the cycle")
+            elapsed = time.perf_counter() - t0
+            _report(out, fake, cfg, elapsed)
+            png = http.get(out["alignment"]["preview_url"])
+            if png.status_code == 200:
+                args.preview.write_bytes(png.content)
+                say(f"preview picture: {args.preview.resolve()}")
+            else:
+                say(f"preview picture: not available (HTTP {png.status_code})")
+        if args.keep_running:
+            say(f"operator page: {url}/   API docs: {url}/docs   token: {token}")
+        else:
+            say("run `weldcorr demo --keep-running` to keep the service up and open its "
+                  "operator page (/) and API docs (/docs) in a browser")
+        if not out["sent"]:
+            say(f"not sent: {out['note']}")
+            if not args.keep_running:
+                return 3
+        if args.keep_running:
+            say("running; press Ctrl-C to stop")
+            with contextlib.suppress(KeyboardInterrupt):
+                while True:
+                    time.sleep(1.0)
+    return 0
+
+
+def _report(out: dict[str, Any], fake: Any, cfg: Any, elapsed_s: float) -> None:
+    a = out["alignment"]
+    r = a["result"]
+    k, q = r["correction"]["kuka"], r["quality"]
+    verdict = "accepted" if a["accepted"] else "REJECTED: " + "; ".join(r["reasons"])
+    say(f"capture {out['capture']['id']} ({out['capture']['n_frames']} frames), alignment "
+          f"{a['id']} of part {a['part']}: {verdict}")
+    say("correction: " + "  ".join(f"{n.upper()} {k[n]:+.3f} mm" for n in "xyz") + "  "
+          + "  ".join(f"{n.upper()} {k[n]:+.4f} deg" for n in "abc"))
+    t = r["timings_ms"]
+    total_ms = t.get("total", sum(t.values()))
+    say(f"quality: fitness {q['fitness']:.3f}, RMSE {q['rmse_mm']:.3f} mm, pipeline "
+        f"{total_ms:.0f} ms, whole cycle over HTTP {elapsed_s * 1000:.0f} ms")
+    if out["send"]:
+        s = out["send"]
+        say(f"sent as {cfg.controller.variables.seq} = {s['seq']}; the controller now holds:")
+        for name in cfg.controller.variables.names():
+            say(f"  {name:<12} {fake.store.text(name)}")

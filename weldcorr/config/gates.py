@@ -1,0 +1,25 @@
+"""Quality-gate thresholds: a result outside any of them is rejected and never sent to a robot.
+
+Units are in the names (mm, deg) because integrators set these by hand, in the robot's units.
+"""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class GatesConfig(BaseModel):
+    """Thresholds of ``weldcorr.gates.evaluate``; every gate must pass for acceptance."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    max_translation_mm: float = Field(default=200.0, gt=0.0,
+                                      description="largest correction the cell allows")
+    max_rotation_deg: float = Field(default=60.0, gt=0.0)
+    min_fitness: float = Field(default=0.7, ge=0.0, le=1.0,
+                               description="share of model points matched within tolerance")
+    max_rmse_mm: float = Field(default=2.5, gt=0.0, description="inlier RMS distance")
+    min_constraint: float = Field(
+        default=0.01, ge=0.0,
+        description="least normalized information per direction (see docs/registration.md)",
+    )

@@ -1,0 +1,108 @@
+"""Registration settings: one place for every default of ``weldcorr.registration``.
+
+All lengths in metres, angles in radians unless a name says otherwise. The defaults are sized for a
+part of 100-400 mm seen by a Kinect-class camera at about 1 m (noise 1-2 mm, spacing 2-3 mm) and
+were chosen by ``bench/pose_bench.py`` (see docs/registration.md for the figures).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Backend = Literal["native", "open3d", "small_gicp"]
+Kernel = Literal["tukey", "huber", "cauchy", "l2"]
+GlobalMode = Literal["never", "fallback", "always"]
+
+
+class LevelConfig(BaseModel):
+    """One stage of the coarse-to-fine schedule."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    voxel_m: float = Field(ge=0.0, description="voxel size of both clouds (0 = none)")
+    max_correspondence_m: float = Field(gt=0.0, description="pairs farther apart are ignored")
+    kernel_scale_m: float = Field(gt=0.0, description="robust kernel scale (Tukey c, Huber k, ...)")
+    max_iterations: int = Field(default=30, ge=1, le=500)
+
+
+def _default_schedule() -> list[LevelConfig]:
+    # Coarse: wide capture range for displacements up to ~50 mm / 15 deg, heavy down-sampling.
+    # Fine: full resolution, tight kernel, so that the last steps see only true surface pairs.
+    return [
+        LevelConfig(voxel_m=0.008, max_correspondence_m=0.080, kernel_scale_m=0.040,
+                    max_iterations=40),
+        LevelConfig(voxel_m=0.004, max_correspondence_m=0.020, kernel_scale_m=0.010,
+                    max_iterations=30),
+        LevelConfig(voxel_m=0.0, max_correspondence_m=0.008, kernel_scale_m=0.005,
+                    max_iterations=30),
+    ]
+
+
+class GlobalInitConfig(BaseModel):
+    """FPFH + RANSAC global initialization (Open3D), for large displacements."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    mode: GlobalMode = "fallback"
+    voxel_m: float = Field(default=0.005, gt=0.0, description="down-sampling before features")
+    normal_radius_m: float = Field(default=0.012, gt=0.0)
+    fpfh_radius_m: float = Field(default=0.025, gt=0.0)
+    max_correspondence_m: float = Field(default=0.0075, gt=0.0, description="RANSAC inlier")
+    edge_length_ratio: float = Field(default=0.9, gt=0.0, lt=1.0)
+    ransac_iterations: int = Field(default=100_000, ge=100)
+    ransac_confidence: float = Field(default=0.999, gt=0.0, lt=1.0)
+    mutual_filter: bool = False
+    seed: int = 0
+    attempts: int = Field(default=3, ge=1, le=20, description="RANSAC restarts (new seeds)")
+
+
+class RegistrationConfig(BaseModel):
+    """Everything ``weldcorr.registration.align`` needs; defaults in one place."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    backend: Backend = "native"
+    schedule: list[LevelConfig] = Field(default_factory=_default_schedule, min_length=1)
+    kernel: Kernel = "tukey"
+    point_to_point_weight: float = Field(
+        default=0.3, ge=0.0, description="weight of the point-to-point term beside point-to-plane"
+    )
+    # Convergence: a step smaller than this ends a level. small_gicp's defaults (1 mm, 0.1 deg)
+    # are sized for LiDAR maps and stop millimetres short on a 100-400 mm part.
+    translation_epsilon_m: float = Field(default=1e-5, gt=0.0)
+    rotation_epsilon_rad: float = Field(default=1e-5, gt=0.0)
+    lm_initial_lambda: float = Field(default=1e-4, ge=0.0)
+    fitness_tolerance_m: float = Field(
+        default=0.003, gt=0.0, description="a model point is an inlier within this distance"
+    )
+    fitness_max_incidence_deg: float = Field(
+        default=75.0, gt=0.0, le=90.0,
+        description="with a viewpoint, fitness ignores model points seen more obliquely",
+    )
+    weak_constraint: float = Field(
+        default=0.01, ge=0.0, description="normalized eigenvalue below which a direction is weak"
+    )
+    normal_max_angle_deg: float = Field(
+        default=45.0, gt=0.0, le=90.0,
+        description="after the coarse level, pair only points whose normals agree (90 = off)",
+    )
+    normal_radius_m: float = Field(default=0.008, gt=0.0, description="scene normal estimation")
+    centroid_start: bool = Field(
+        default=True, description="also start the coarse level with the centroids matched"
+    )
+    max_model_points: int = Field(default=20_000, ge=100)
+    num_threads: int = Field(default=1, ge=1)
+    global_init: GlobalInitConfig = Field(default_factory=GlobalInitConfig)
+
+    @model_validator(mode="after")
+    def _check_schedule(self) -> RegistrationConfig:
+        last = self.schedule[-1]
+        if last.max_correspondence_m < self.fitness_tolerance_m:
+            raise ValueError(
+                "the finest level's max_correspondence_m "
+                f"({last.max_correspondence_m} m) is below fitness_tolerance_m "
+                f"({self.fitness_tolerance_m} m)"
+            )
+        return self

@@ -1,0 +1,105 @@
+"""Removal of the supporting plane (table, fixture plate) by RANSAC (Open3D ``segment_plane``).
+
+A plane counts as the support only if it is close to the expected orientation (base z up by
+default) and passes near the part's nominal bottom, so a large flat face of the part itself is
+never mistaken for the table; such a plane is set aside and the search goes on. Points on the
+support and on its far side are removed. Base frame, metres.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Plane:
+    """A plane n . p + d = 0 with unit normal n pointing to the part's side."""
+
+    normal: np.ndarray
+    d: float
+    inliers: int
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance (metres) of (N, 3) points, positive on the part's side."""
+        return points @ self.normal + self.d
+
+
+def _fit(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares plane through points: (unit normal, d)."""
+    c = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
+    n = vt[2]
+    return n, -float(n @ c)
+
+
+def find_support_plane(
+    points: np.ndarray,
+    distance_m: float = 0.004,
+    iterations: int = 200,
+    expected_normal: np.ndarray | None = (0.0, 0.0, 1.0),
+    max_tilt_deg: float = 20.0,
+    reference_point: np.ndarray | None = None,
+    max_offset_m: float = 0.03,
+    part_point: np.ndarray | None = None,
+    attempts: int = 3,
+    max_ransac_points: int = 5000,
+    min_inlier_share: float = 0.05,
+    seed: int = 0,
+) -> Plane | None:
+    """The supporting plane among ``points`` or None.
+
+    ``reference_point``: where the support should pass (the part's nominal bottom centre);
+    ``part_point``: a point on the part's side (its nominal centre) that orients the normal.
+    """
+    import open3d as o3d
+
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) < 50:
+        return None
+    rng = np.random.default_rng(seed)
+    cand = pts if len(pts) <= max_ransac_points else pts[rng.choice(len(pts), max_ransac_points,
+                                                                      replace=False)]
+    o3d.utility.random.seed(seed)
+    cos_tilt = math.cos(math.radians(max_tilt_deg))
+    for attempt in range(attempts):
+        if len(cand) < max(50, min_inlier_share * len(pts)):
+            break
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cand))
+        model, idx = cloud.segment_plane(distance_m, 3, iterations)
+        idx = np.asarray(idx, dtype=np.int64)
+        if len(idx) < min_inlier_share * len(cand):
+            break
+        n, d = _fit(cand[idx])
+        if part_point is not None:
+            if float(np.dot(n, part_point) + d) < 0:
+                n, d = -n, -d
+        elif expected_normal is not None and float(n @ np.asarray(expected_normal)) < 0:
+            n, d = -n, -d
+        ok = True
+        if expected_normal is not None:
+            e = np.asarray(expected_normal, dtype=np.float64)
+            ok &= abs(float(n @ e)) / float(np.linalg.norm(e)) >= cos_tilt
+        if reference_point is not None:
+            ok &= abs(float(n @ np.asarray(reference_point) + d)) <= max_offset_m
+        if ok:
+            count = int(np.count_nonzero(np.abs(pts @ n + d) <= distance_m))
+            log.debug("support plane n=%s d=%.4f (%d points, attempt %d)", n, d, count, attempt)
+            return Plane(n, d, count)
+        log.debug("plane n=%s d=%.4f is not the support; set aside", n, d)
+        keep = np.ones(len(cand), dtype=bool)
+        keep[idx] = False
+        cand = cand[keep]
+    return None
+
+
+def remove_plane(points: np.ndarray, plane: Plane | None, distance_m: float) -> np.ndarray:
+    """The points more than ``distance_m`` above the plane (on the part's side)."""
+    if plane is None:
+        return points
+    return points[plane.signed_distance(points) > distance_m]

@@ -1,0 +1,25 @@
+"""Region of interest: keep the points inside the part's nominal bounding box plus a margin.
+
+Cropping first is what makes the later stages fast (the published system's authors named a
+missing ROI as the cause of its slowness). Base frame, metres.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def roi_bounds(model_points: np.ndarray, margin_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Axis-aligned box (lo, hi) around the model's nominal points, grown by ``margin_m``."""
+    pts = np.asarray(model_points, dtype=np.float64)
+    return pts.min(axis=0) - margin_m, pts.max(axis=0) + margin_m
+
+
+def crop_box(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The points (N, 3) with lo <= p <= hi in every coordinate (NaN points are dropped)."""
+    pts = np.asarray(points)
+    inside = np.ones(len(pts), dtype=bool)
+    for k in range(3):  # column by column: cheaper than a (N, 3) comparison and all()
+        col = pts[:, k]
+        inside &= (col >= lo[k]) & (col <= hi[k])
+    return pts[inside]

@@ -1,0 +1,242 @@
+"""Camera frames: readers and the multi-frame median.
+
+A frame is an organized ``(H, W, 3)`` array (NaN = no return) or an unorganized ``(N, 3)`` array,
+float, metres, in camera coordinates (or base coordinates when there is no calibration).
+Readers: .npy, .pcd, .ply, .xyz, .pts (Open3D). An organized PCD (HEIGHT > 1) keeps its
+``HEIGHT x WIDTH`` layout with NaN pixels; unorganized clouds lose their non-finite points.
+
+Several organized frames of one shape are combined per pixel: the median of the depth (z) over
+the frames with a return, requiring ``min_valid`` returns, and the point is the mean of the frames
+that hold the median depth (one frame for an odd count, the middle two for an even one). Other
+frames are combined by a median per voxel.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from weldcorr.errors import InputError
+
+log = logging.getLogger(__name__)
+
+FRAME_SUFFIXES = (".npy", ".pcd", ".ply", ".xyz", ".pts")
+# Up to this many frames the median uses a min/max transposition sort (fast for a few frames).
+_NETWORK_MAX_FRAMES = 16
+
+
+def is_organized(frame: np.ndarray) -> bool:
+    """True for an ``(H, W, 3)`` frame."""
+    return frame.ndim == 3 and frame.shape[2] == 3
+
+
+def finite_points(frame: np.ndarray) -> np.ndarray:
+    """The frame's points with a return, ``(N, 3)`` float64 (drops NaN/inf and exact zeros)."""
+    pts = np.asarray(frame).reshape(-1, 3)
+    return pts[_returns(pts)].astype(np.float64)
+
+
+def _pcd_layout(path: Path) -> tuple[int, int] | None:
+    """(width, height) from a PCD header, or None when the header cannot be parsed."""
+    width = height = None
+    with path.open("rb") as fh:
+        for _ in range(64):
+            line = fh.readline(4096).decode("latin-1").strip()
+            if not line:
+                continue
+            key, _, value = line.partition(" ")
+            if key.upper() == "WIDTH":
+                width = int(value.split()[0])
+            elif key.upper() == "HEIGHT":
+                height = int(value.split()[0])
+            elif key.upper() == "DATA":
+                break
+    if width is None or height is None:
+        return None
+    return width, height
+
+
+def _read_open3d(path: Path) -> np.ndarray:
+    import open3d as o3d
+
+    cloud = o3d.io.read_point_cloud(
+        str(path), remove_nan_points=False, remove_infinite_points=False
+    )
+    return np.asarray(cloud.points, dtype=np.float64)
+
+
+def _check_array(arr: np.ndarray, path: Path) -> np.ndarray:
+    if arr.dtype.kind not in "fiu":
+        raise InputError(f"frame file {path}: array of type {arr.dtype} is not numeric")
+    if not (arr.ndim == 2 and arr.shape[1] == 3) and not is_organized(arr):
+        raise InputError(f"frame file {path}: expected (H, W, 3) or (N, 3), got {arr.shape}")
+    return arr.astype(np.float64) if arr.dtype.kind in "iu" else arr
+
+
+def read_frame(path: str | Path) -> np.ndarray:
+    """Read one frame file; organized ``(H, W, 3)`` where the file is organized, else ``(N, 3)``.
+
+    Units are the file's (metres by convention); no frame change is applied.
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if not p.is_file():
+        raise InputError(f"frame file {p} does not exist")
+    if suffix not in FRAME_SUFFIXES:
+        raise InputError(
+            f"frame file {p}: unsupported format {suffix!r} (use {', '.join(FRAME_SUFFIXES)})"
+        )
+    if suffix == ".npy":
+        try:
+            arr = np.load(p, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise InputError(f"frame file {p} is not a readable .npy array: {exc}") from None
+        arr = _check_array(arr, p)
+    else:
+        pts = _read_open3d(p)
+        if pts.shape[0] == 0:
+            raise InputError(f"frame file {p} holds no points (or is not a valid {suffix} file)")
+        layout = _pcd_layout(p) if suffix == ".pcd" else None
+        if layout and layout[1] > 1 and layout[0] * layout[1] == pts.shape[0]:
+            arr = pts.reshape(layout[1], layout[0], 3)
+        else:
+            arr = finite_points(pts)
+    if not np.isfinite(arr).all(axis=-1).any():
+        raise InputError(f"frame file {p} has no finite point")
+    log.debug("read frame %s: shape %s", p, arr.shape)
+    return arr
+
+
+def _returns(pts: np.ndarray) -> np.ndarray:
+    """Mask of ``(N, 3)`` points with a return: all coordinates finite, not the all-zero point."""
+    ones = np.ones(3, dtype=pts.dtype)
+    # NaN/inf in any coordinate propagates into the sum (a matrix product is the fast sum here)
+    return np.isfinite(pts @ ones) & ((np.abs(pts) @ ones) != 0)
+
+
+def _transposition_sort(z: np.ndarray) -> np.ndarray:
+    """Sort along axis 0 by odd-even transposition (min/max); fast for a few rows."""
+    s = z.copy()
+    n = s.shape[0]
+    for step in range(n):
+        start = step % 2
+        for i in range(start, n - 1, 2):
+            lo = np.minimum(s[i], s[i + 1])
+            np.maximum(s[i], s[i + 1], out=s[i + 1])
+            s[i] = lo
+    return s
+
+
+def median_organized(frames: Sequence[np.ndarray], min_valid: int) -> np.ndarray:
+    """Per-pixel median of organized frames of one shape; NaN where fewer than ``min_valid``."""
+    flat = [np.asarray(f, dtype=np.float32).reshape(-1, 3) for f in frames]
+    H, W = np.shape(frames[0])[:2]
+    F, N = len(flat), flat[0].shape[0]
+    valid = np.stack([_returns(p) for p in flat])  # (F, N)
+    if F == 1:
+        out = flat[0].copy()
+        out[~valid[0]] = np.nan
+        return out.reshape(H, W, 3)
+    zk = np.stack([p[:, 2] for p in flat])
+    zk[~valid] = np.inf  # no return sorts last
+    s = _transposition_sort(zk) if F <= _NETWORK_MAX_FRAMES else np.sort(zk, axis=0)
+    n = valid.sum(axis=0)
+    cols = np.arange(N)
+    z_lo = s[np.clip((n - 1) // 2, 0, F - 1), cols]
+    z_hi = s[np.clip(n // 2, 0, F - 1), cols]
+    # the point of the frame holding the median depth; the mean of the middle two for an even count
+    i_lo = np.zeros(N, dtype=np.intp)
+    i_hi = np.zeros(N, dtype=np.intp)
+    for i in reversed(range(1, F)):
+        i_lo[zk[i] == z_lo] = i
+        i_hi[zk[i] == z_hi] = i
+    every = np.concatenate(flat)  # (F*N, 3)
+    out = np.take(every, i_lo * N + cols, axis=0)
+    even = np.flatnonzero(i_hi != i_lo)
+    out[even] = 0.5 * (out[even] + np.take(every, i_hi[even] * N + even, axis=0))
+    out[n < max(1, min_valid)] = np.nan
+    return out.reshape(H, W, 3)
+
+
+def median_voxel(
+    frames: Sequence[np.ndarray], voxel_m: float, min_valid: int = 1
+) -> np.ndarray:
+    """Median point per voxel of size ``voxel_m`` over all frames' finite points, ``(M, 3)``.
+
+    A voxel is kept when it holds points of at least ``min_valid`` different frames.
+    """
+    clouds = [finite_points(f) for f in frames]
+    if len(clouds) == 1:
+        return clouds[0]
+    pts = np.concatenate(clouds)
+    src = np.concatenate([np.full(len(c), i, dtype=np.int32) for i, c in enumerate(clouds)])
+    if pts.shape[0] == 0:
+        return pts
+    keys = np.floor(pts / voxel_m).astype(np.int64)
+    _, group = np.unique(keys, axis=0, return_inverse=True)
+    group = group.ravel()
+    n_groups = int(group.max()) + 1
+    counts = np.bincount(group, minlength=n_groups)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    out = np.empty((n_groups, 3))
+    for axis in range(3):
+        order = np.lexsort((pts[:, axis], group))
+        vals = pts[order, axis]
+        lo = starts + (counts - 1) // 2
+        hi = starts + counts // 2
+        out[:, axis] = 0.5 * (vals[lo] + vals[hi])
+    frames_per_voxel = np.zeros(n_groups, dtype=np.int64)
+    pairs = np.unique(group.astype(np.int64) * len(clouds) + src)
+    np.add.at(frames_per_voxel, pairs // len(clouds), 1)
+    return out[frames_per_voxel >= min(max(1, min_valid), len(clouds))]
+
+
+def combine_frames(
+    frames: Sequence[np.ndarray], min_valid: int = 3, voxel_m: float = 0.002
+) -> np.ndarray:
+    """Combine frames of one capture: per-pixel median when organized and of one shape, else per
+    voxel. ``min_valid`` is capped at the number of frames. Returns an organized or ``(N, 3)``
+    array in the frames' own coordinates."""
+    if not frames:
+        raise InputError("no frames given")
+    need = min(max(1, int(min_valid)), len(frames))
+    shapes = {np.shape(f) for f in frames}
+    if all(is_organized(np.asarray(f)) for f in frames) and len(shapes) == 1:
+        return median_organized(frames, need)
+    if len(frames) > 1:
+        log.info("frames are unorganized or differ in shape %s: median per voxel", sorted(shapes))
+    return median_voxel(frames, voxel_m, need)
+
+
+def estimate_intrinsics(
+    frame: np.ndarray, max_residual_px: float = 0.5
+) -> tuple[float, float, float, float] | None:
+    """(fx, fy, cx, cy) of an organized frame in camera coordinates, fitted to u = fx x/z + cx.
+
+    Returns None for an unorganized frame, too few returns, or a poor fit (e.g. the frame is not
+    in camera coordinates).
+    """
+    if not is_organized(frame):
+        return None
+    H, W = frame.shape[:2]
+    pts = np.asarray(frame, dtype=np.float64).reshape(-1, 3)
+    good = np.flatnonzero(_returns(pts) & (pts[:, 2] > 0))
+    if len(good) < 100:
+        return None
+    pick = good[:: max(1, len(good) // 5000)]
+    v, u = np.divmod(pick, W)
+    out = []
+    for pix, ratio in ((u, pts[pick, 0] / pts[pick, 2]), (v, pts[pick, 1] / pts[pick, 2])):
+        A = np.stack([ratio, np.ones_like(ratio)], axis=1)
+        sol, *_ = np.linalg.lstsq(A, pix.astype(np.float64), rcond=None)
+        resid = pix - A @ sol
+        rms = float(np.sqrt(np.mean(resid**2)))
+        if not np.isfinite(sol).all() or sol[0] <= 0 or rms > max_residual_px:
+            return None
+        out.append(sol)
+    (fx, cx), (fy, cy) = out
+    log.debug("estimated intrinsics %dx%d fx=%.1f fy=%.1f cx=%.1f cy=%.1f", W, H, fx, fy, cx, cy)
+    return float(fx), float(fy), float(cx), float(cy)

@@ -1,0 +1,90 @@
+"""Quality gates: accept a registration result or reject it with every failed gate named.
+
+Fail closed: a missing or non-finite figure (NaN correction, NaN fitness, unknown constraint)
+fails its gate, so nothing half-computed can be accepted.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from weldcorr.config.gates import GatesConfig
+from weldcorr.registration.result import RegistrationResult, rotation_angle, shift_of
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """``accepted`` only when ``reasons`` is empty; each reason states the figure and the limit."""
+
+    accepted: bool
+    reasons: tuple[str, ...]
+
+
+def _finite(x: float) -> bool:
+    try:
+        return math.isfinite(float(x))
+    except (TypeError, ValueError):
+        return False
+
+
+def _correction_reasons(T: np.ndarray, centre, cfg: GatesConfig) -> list[str]:
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        return ["correction is not a finite 4x4 matrix"]
+    R = T[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0.0:
+        return ["correction rotation is not orthonormal with determinant +1"]
+    reasons = []
+    t_mm = shift_of(T, centre) * 1e3
+    if not math.isfinite(t_mm):
+        return ["part centre is not finite"]
+    if t_mm > cfg.max_translation_mm:
+        reasons.append(f"translation {t_mm:.1f} mm (of the part centre) > max "
+                       f"{cfg.max_translation_mm:g} mm")
+    r_deg = math.degrees(rotation_angle(R))
+    if r_deg > cfg.max_rotation_deg:
+        reasons.append(f"rotation {r_deg:.2f} deg > max {cfg.max_rotation_deg:g} deg")
+    return reasons
+
+
+def evaluate(result: RegistrationResult, cfg: GatesConfig | None = None) -> Verdict:
+    """Check a registration result against every gate (the result itself is not changed)."""
+    cfg = cfg or GatesConfig()
+    reasons = _correction_reasons(result.T, result.centre_m, cfg)
+    if not _finite(result.fitness):
+        reasons.append("fitness is not a number")
+    elif result.fitness < cfg.min_fitness:
+        reasons.append(f"fitness {result.fitness:.3f} < min {cfg.min_fitness:g}")
+    if not _finite(result.rmse_m):
+        reasons.append("inlier RMSE is not a number")
+    elif result.rmse_m * 1e3 > cfg.max_rmse_mm:
+        reasons.append(f"inlier RMSE {result.rmse_m * 1e3:.2f} mm > max {cfg.max_rmse_mm:g} mm")
+    c = result.constraint
+    values = list(c.eigenvalues)
+    if len(values) != 6 or not all(_finite(v) for v in values):
+        reasons.append("fit constraint is unknown")
+    else:
+        weak = [f"{name} ({value:.4f})" for name, value in zip(_weak_names(c), values, strict=False)
+                if value < cfg.min_constraint]
+        if weak:
+            reasons.append(f"weakly constrained (< {cfg.min_constraint:g}): " + ", ".join(weak))
+    verdict = Verdict(accepted=not reasons, reasons=tuple(reasons))
+    log.info("gates: %s%s", "accepted" if verdict.accepted else "rejected",
+             "" if verdict.accepted else ": " + "; ".join(reasons))
+    return verdict
+
+
+def _weak_names(c) -> list[str]:
+    """Names of the eigen-directions in eigenvalue order (for the reason text)."""
+    from weldcorr.registration.quality import name_direction
+
+    vectors = np.asarray(c.eigenvectors)
+    if vectors.shape != (6, 6) or not np.isfinite(vectors).all():
+        return [f"direction {i}" for i in range(6)]
+    return [name_direction(vectors[:, i]) for i in range(6)]

@@ -1,0 +1,245 @@
+"""The pose pipeline: frames of one capture + calibration + part model -> correction or refusal.
+
+``run_alignment`` reads like the algorithm (KISS-ICP's ``register_frame`` style): median of the
+frames, into the base frame, region of interest, supporting plane, voxel grid, outliers, MLS,
+clusters, registration (local robust ICP, global search when the gates refuse), quality gates.
+Every stage is timed (``AlignmentResult.timings_ms``). Base frame, metres, 4x4 matrices.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from weldcorr import frames as fr
+from weldcorr.config.pipeline import PipelineConfig
+from weldcorr.filters.clusters import keep_touching_clusters
+from weldcorr.filters.mls import mls_smooth
+from weldcorr.filters.outliers import remove_statistical_outliers
+from weldcorr.filters.plane import find_support_plane, remove_plane
+from weldcorr.filters.roi import crop_box, roi_bounds
+from weldcorr.filters.voxel import voxel_downsample
+from weldcorr.kuka import KukaPose, kuka_from_matrix
+from weldcorr.part_model import PartModel, intrinsics_for
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[str], None]
+
+__all__ = ["AlignmentResult", "PartModel", "run_alignment", "scene_points"]
+
+
+def _num(x: float) -> float | None:
+    """A JSON-safe number: None for NaN/inf (a failed figure is never printed as a value)."""
+    return float(x) if x is not None and math.isfinite(float(x)) else None
+
+
+@dataclass
+class AlignmentResult:
+    """The outcome of one alignment; ``correction`` C maps nominal to measured (base frame)."""
+
+    accepted: bool
+    reasons: list[str]
+    correction: np.ndarray
+    kuka: KukaPose | None
+    fitness: float
+    rmse_m: float
+    constraint: list[float]
+    timings_ms: dict[str, float]
+    scene_points: np.ndarray = field(repr=False)
+    model_points: np.ndarray = field(repr=False)
+    weak: list[str] = field(default_factory=list)
+    method: str = ""
+    used_global: bool = False
+
+    def to_json(self) -> dict:
+        """The ``weldcorr align --json`` object; non-finite figures are written as null."""
+        finite = bool(np.isfinite(self.correction).all())
+        return {
+            "accepted": bool(self.accepted),
+            "reasons": [str(r) for r in self.reasons],
+            "correction": {
+                "matrix": self.correction.tolist() if finite else None,
+                "kuka": self.kuka.as_dict() if self.kuka is not None else None,
+            },
+            "quality": {
+                "fitness": _num(self.fitness),
+                "rmse_mm": _num(self.rmse_m * 1e3),
+                "constraint": [_num(v) for v in self.constraint],
+            },
+            "timings_ms": {k: round(float(v), 3) for k, v in self.timings_ms.items()},
+        }
+
+    def summary_lines(self) -> list[str]:
+        """A few human lines: verdict, correction in KUKA units, quality, reasons."""
+        lines = ["ACCEPTED" if self.accepted else "REJECTED"]
+        if self.kuka is not None:
+            k = self.kuka
+            lines.append(f"correction X {k.x_mm:.2f} Y {k.y_mm:.2f} Z {k.z_mm:.2f} mm, "
+                         f"A {k.a_deg:.3f} B {k.b_deg:.3f} C {k.c_deg:.3f} deg")
+        fit, rmse = _num(self.fitness), _num(self.rmse_m * 1e3)
+        lines.append("fitness " + (f"{fit:.3f}" if fit is not None else "n/a") + ", RMSE "
+                     + (f"{rmse:.2f} mm" if rmse is not None else "n/a")
+                     + f", {len(self.scene_points)} scene points, {self.method or 'no fit'}")
+        lines += [f"reason: {r}" for r in self.reasons]
+        return lines
+
+    def corrected_model_points(self) -> np.ndarray:
+        """The model samples moved by the correction (the nominal ones if it is not finite)."""
+        if not np.isfinite(self.correction).all():
+            return self.model_points
+        C = self.correction
+        return self.model_points @ C[:3, :3].T + C[:3, 3]
+
+    def preview_png(self, path=None) -> bytes:
+        """PNG of scene and model before/after the correction (``weldcorr.preview``)."""
+        from weldcorr.preview import render_preview
+
+        return render_preview(self.scene_points, self.model_points,
+                              self.corrected_model_points(), self.summary_lines(), path)
+
+
+class _Timer:
+    def __init__(self, progress: Progress | None) -> None:
+        self.ms: dict[str, float] = {}
+        self.progress = progress
+        self.start = time.perf_counter()
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        if self.progress is not None:
+            self.progress(name)
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.ms[name] = (time.perf_counter() - t0) * 1e3
+
+
+def scene_points(
+    frames: Sequence[np.ndarray], T_base_camera: np.ndarray | None, config: PipelineConfig
+) -> np.ndarray:
+    """Median of the frames as (N, 3) finite points in the base frame (no filtering)."""
+    combined = fr.combine_frames(frames, config.frames.min_valid_frames, config.frames.voxel_m)
+    pts = fr.finite_points(combined)
+    if T_base_camera is not None:
+        T = np.asarray(T_base_camera, dtype=np.float64)
+        pts = pts @ T[:3, :3].T + T[:3, 3]
+    return pts
+
+
+def _rejected(reason, timer, scene, model_pts, config) -> AlignmentResult:
+    timer.ms["total"] = (time.perf_counter() - timer.start) * 1e3
+    log.warning("alignment rejected before registration: %s", reason)
+    return AlignmentResult(False, [reason], np.full((4, 4), np.nan), None, float("nan"),
+                           float("nan"), [float("nan")] * 6, timer.ms, scene, model_pts)
+
+
+def run_alignment(
+    part: PartModel,
+    frames: Sequence[np.ndarray],
+    T_base_camera: np.ndarray | None,
+    config: PipelineConfig | None = None,
+    progress: Progress | None = None,
+) -> AlignmentResult:
+    """Align ``part`` to the frames of one capture and judge the result by the gates.
+
+    ``frames``: organized (H, W, 3) or (N, 3) arrays, camera coordinates (metres) when
+    ``T_base_camera`` is given, else already in the base frame. ``progress`` is called with
+    each stage's name as it starts.
+    """
+    from weldcorr import gates
+    from weldcorr.registration import align
+
+    cfg = config or PipelineConfig()
+    flt = cfg.filters
+    timer = _Timer(progress)
+    T_bc = None if T_base_camera is None else np.asarray(T_base_camera, dtype=np.float64)
+
+    with timer.stage("median"):  # several frames -> one, per pixel (organized) or per voxel
+        combined = fr.combine_frames(frames, cfg.frames.min_valid_frames, cfg.frames.voxel_m)
+    with timer.stage("model"):  # model samples, cached per calibration and intrinsics
+        intrinsics = intrinsics_for(cfg.model.camera, combined if T_bc is not None else None)
+        model_pts, model_nrm = part.samples(cfg.model, T_bc, intrinsics)
+    lo, hi = part.bounds()
+    with timer.stage("to_base"):  # camera -> base frame
+        pts = fr.finite_points(combined)
+        if T_bc is not None:
+            pts = pts @ T_bc[:3, :3].T + T_bc[:3, 3]
+    n_input = len(pts)
+    if flt.roi.enabled:  # crop early: everything after runs on the part's neighbourhood only
+        with timer.stage("roi"):
+            pts = crop_box(pts, *roi_bounds(np.stack([lo, hi]), flt.roi.margin_m))
+    if flt.plane.enabled and len(pts):  # the table under the part
+        with timer.stage("plane"):
+            pc = flt.plane
+            bottom = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
+            plane = find_support_plane(
+                pts, pc.distance_m, pc.iterations, pc.normal, pc.max_tilt_deg,
+                reference_point=bottom if pc.normal is not None else None,
+                max_offset_m=pc.max_offset_m, part_point=(lo + hi) / 2, attempts=pc.attempts,
+                seed=pc.seed)
+            pts = remove_plane(pts, plane, pc.distance_m)
+    if flt.voxel.enabled:
+        with timer.stage("voxel"):
+            pts = voxel_downsample(pts, flt.voxel.size_m)
+    if flt.outliers.enabled:
+        with timer.stage("outliers"):
+            pts = remove_statistical_outliers(pts, flt.outliers.nb_neighbors,
+                                              flt.outliers.std_ratio)
+    if flt.mls.enabled and len(pts):
+        with timer.stage("mls"):
+            m = flt.mls
+            pts, _ = mls_smooth(pts, m.radius_m, m.order, m.max_neighbors, m.min_neighbors,
+                                workers=cfg.registration.num_threads)
+    if flt.clusters.enabled and len(pts):
+        with timer.stage("clusters"):
+            c = flt.clusters
+            pts = keep_touching_clusters(pts, lo - c.touch_margin_m, hi + c.touch_margin_m,
+                                         c.eps_m, c.min_points, c.min_cluster_points)
+    log.info("scene: %d points in, %d after filtering; model: %d samples",
+             n_input, len(pts), len(model_pts))
+    if len(pts) < flt.min_scene_points:
+        return _rejected(f"scene has {len(pts)} points after filtering (need at least "
+                         f"{flt.min_scene_points}): part missing or outside the ROI",
+                         timer, pts, model_pts, cfg)
+
+    def accept(result) -> bool:
+        return gates.evaluate(result, cfg.gates).accepted
+
+    with timer.stage("registration"):
+        viewpoint = None if T_bc is None else T_bc[:3, 3]
+        reg = align(model_pts, model_nrm, pts, cfg.registration, accept=accept,
+                    viewpoint=viewpoint)
+    with timer.stage("gates"):
+        verdict = gates.evaluate(reg, cfg.gates)
+    for key, value in reg.timings_ms.items():
+        timer.ms[f"registration.{key}"] = float(value)
+    timer.ms["total"] = (time.perf_counter() - timer.start) * 1e3
+    finite = bool(np.isfinite(reg.T).all())
+    result = AlignmentResult(
+        accepted=bool(verdict.accepted) and finite,
+        reasons=list(verdict.reasons) or ([] if finite else ["no finite correction"]),
+        correction=np.asarray(reg.T, dtype=np.float64),
+        kuka=kuka_from_matrix(reg.T) if finite else None,
+        fitness=float(reg.fitness),
+        rmse_m=float(reg.rmse_m),
+        constraint=reg.constraint.as_list(),
+        timings_ms=timer.ms,
+        scene_points=pts,
+        model_points=model_pts,
+        weak=list(reg.constraint.weak),
+        method=reg.method,
+        used_global=bool(reg.used_global),
+    )
+    log.info("alignment %s: kuka=%s fitness=%.3f rmse=%.2f mm method=%s reasons=%s",
+             "accepted" if result.accepted else "rejected",
+             result.kuka.as_dict() if result.kuka else None, result.fitness,
+             result.rmse_m * 1e3, result.method, result.reasons)
+    return result

@@ -1,0 +1,172 @@
+"""``align``: local robust ICP from the nominal pose, then global initialization when needed."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from collections.abc import Callable
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from weldcorr.config.registration import RegistrationConfig
+from weldcorr.errors import InputError
+from weldcorr.registration.global_init import global_candidates
+from weldcorr.registration.native import LocalFit, register_native
+from weldcorr.registration.quality import constraint_of_fit, fitness_rmse
+from weldcorr.registration.result import Constraint, RegistrationResult
+
+log = logging.getLogger(__name__)
+
+Accept = Callable[[RegistrationResult], bool]
+#: Without an ``accept`` callback, 'fallback' mode tries the global search below this fitness.
+FALLBACK_MIN_FITNESS = 0.6
+
+
+def _local(model_pts, model_normals, scene_pts, cfg: RegistrationConfig, T_init,
+           viewpoint=None) -> LocalFit:
+    if cfg.backend == "native":
+        return register_native(model_pts, model_normals, scene_pts, cfg, T_init, viewpoint)
+    from weldcorr.registration import backends
+
+    if cfg.backend == "open3d":
+        return backends.register_open3d(model_pts, model_normals, scene_pts, cfg, T_init)
+    return backends.register_small_gicp(model_pts, model_normals, scene_pts, cfg, T_init)
+
+
+def _check(name: str, pts: np.ndarray, min_points: int) -> np.ndarray:
+    pts = np.asarray(pts, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise InputError(f"{name} must be an (N, 3) array of metres, got shape {pts.shape}")
+    if len(pts) < min_points:
+        raise InputError(f"{name} has {len(pts)} points; registration needs at least {min_points}")
+    return pts
+
+
+def _validated(model_pts, model_normals, scene_pts):
+    P = _check("model points", model_pts, 10)
+    N = _check("model normals", model_normals, 10)
+    if len(N) != len(P):
+        raise InputError(f"{len(P)} model points but {len(N)} normals")
+    good = np.isfinite(P).all(axis=1) & np.isfinite(N).all(axis=1)
+    good &= np.linalg.norm(N, axis=1) > 1e-9
+    P, N = P[good], N[good] / np.linalg.norm(N[good], axis=1, keepdims=True)
+    Q = np.asarray(scene_pts, dtype=float)
+    if Q.ndim == 3:
+        Q = Q.reshape(-1, 3)
+    Q = _check("scene points", Q, 0)
+    Q = Q[np.isfinite(Q).all(axis=1)]
+    return _check("model points (finite)", P, 10), N, Q
+
+
+def _facing(P, N, T, viewpoint, max_incidence_deg: float) -> np.ndarray:
+    """Model points the camera at ``viewpoint`` can measure once moved by T: facing it, at an
+    incidence below ``max_incidence_deg`` (depth cameras lose grazing surfaces). All without
+    a viewpoint."""
+    if viewpoint is None:
+        return np.ones(len(P), dtype=bool)
+    p = P @ T[:3, :3].T + T[:3, 3]
+    n = N @ T[:3, :3].T
+    ray = np.asarray(viewpoint, dtype=float) - p
+    cos = np.einsum("ij,ij->i", n, ray) / np.maximum(np.linalg.norm(ray, axis=1), 1e-12)
+    return cos > np.cos(np.radians(max_incidence_deg))
+
+
+def _finish(fit: LocalFit, P, N, tree, cfg, method, used_global, timings,
+            viewpoint=None) -> RegistrationResult:
+    t0 = time.perf_counter()
+    T, centre = fit.T, P.mean(axis=0)
+    if not np.isfinite(T).all():
+        return RegistrationResult(T, float("nan"), float("nan"), Constraint.unknown(),
+                                  method, fit.iterations, used_global, timings, False, centre)
+    seen = _facing(P, N, T, viewpoint, cfg.fitness_max_incidence_deg)  # a surface turned away cannot count against the fit
+    if np.count_nonzero(seen) < 10:
+        seen[:] = True
+    P, N = P[seen], N[seen]
+    fitness, rmse, inliers, _ = fitness_rmse(P, N, tree, T, cfg.fitness_tolerance_m,
+                                             cfg.num_threads)
+    constraint = constraint_of_fit(P, N, T, inliers, cfg.weak_constraint)
+    timings = dict(timings, quality=(time.perf_counter() - t0) * 1e3)
+    return RegistrationResult(T, fitness, rmse, constraint, method, fit.iterations, used_global,
+                              timings, fit.converged, centre)
+
+
+def _better(a: RegistrationResult, b: RegistrationResult, accept: Accept | None) -> bool:
+    """True when ``a`` is the better result: accepted first, then fitness, then RMSE."""
+    if accept is not None:
+        ok_a, ok_b = accept(a), accept(b)
+        if ok_a != ok_b:
+            return ok_a
+    fa, fb = np.nan_to_num(a.fitness, nan=-1.0), np.nan_to_num(b.fitness, nan=-1.0)
+    if abs(fa - fb) > 0.01:
+        return fa > fb
+    return np.nan_to_num(a.rmse_m, nan=np.inf) < np.nan_to_num(b.rmse_m, nan=np.inf)
+
+
+def align(
+    model_pts: np.ndarray,
+    model_normals: np.ndarray,
+    scene_pts: np.ndarray,
+    config: RegistrationConfig | None = None,
+    accept: Accept | None = None,
+    T_init: np.ndarray | None = None,
+    *,
+    viewpoint: np.ndarray | None = None,
+) -> RegistrationResult:
+    """Find the correction C (4x4, base frame, metres; measured = C . nominal) of a part.
+
+    ``model_pts``/``model_normals``: (N, 3) samples of the model at its nominal pose, base frame
+    (the surfaces visible from the camera); ``scene_pts``: (M, 3) filtered scene, base frame
+    (non-finite points are dropped). The local robust ICP runs first from ``T_init`` (identity);
+    the FPFH + RANSAC global search runs when ``config.global_init.mode`` is 'always', or is
+    'fallback' and ``accept(result)`` is false (without ``accept``: fitness below
+    ``FALLBACK_MIN_FITNESS``). The better result is returned. ``viewpoint`` (the camera centre,
+    base frame) orients scene normals for the global search, and model points facing away from
+    it at the found pose are left out of fitness and RMSE.
+    Raises ``InputError`` for malformed input.
+    """
+    cfg = config or RegistrationConfig()
+    T0 = np.eye(4) if T_init is None else np.asarray(T_init, dtype=float)
+    if T0.shape != (4, 4) or not np.isfinite(T0).all():
+        raise InputError("T_init must be a finite 4x4 matrix")
+    P, N, Q = _validated(model_pts, model_normals, scene_pts)
+    if len(P) > cfg.max_model_points:
+        pick = np.random.default_rng(0).choice(len(P), cfg.max_model_points, replace=False)
+        P, N = P[pick], N[pick]
+    if len(Q) < 10:
+        log.warning("scene has %d finite points: nothing to register", len(Q))
+        nan = np.full((4, 4), np.nan)
+        return RegistrationResult(nan, 0.0, float("nan"), Constraint.unknown(cfg.weak_constraint),
+                                  cfg.backend, 0, False, {}, False, P.mean(axis=0))
+    t0 = time.perf_counter()
+    tree = cKDTree(Q)
+    fit = _local(P, N, Q, cfg, T0, viewpoint)
+    t1 = time.perf_counter()
+    best = _finish(fit, P, N, tree, cfg, cfg.backend, False, {"local": (t1 - t0) * 1e3},
+                   viewpoint)
+    mode = cfg.global_init.mode
+    if mode == "never":
+        return best
+    if mode == "fallback":
+        ok = accept(best) if accept is not None else best.fitness >= FALLBACK_MIN_FITNESS
+        if ok:
+            return best
+    t2 = time.perf_counter()
+    candidates = global_candidates(P, N, Q, cfg.global_init, viewpoint)
+    t3 = time.perf_counter()
+    log.info("local result fitness %.3f; global search gave %d candidates in %.0f ms",
+             best.fitness, len(candidates), (t3 - t2) * 1e3)
+    for T_g in candidates:
+        t4 = time.perf_counter()
+        fit = _local(P, N, Q, cfg, T_g, viewpoint)
+        timings = dict(best.timings_ms, global_ms=(t3 - t2) * 1e3,
+                       refine=(time.perf_counter() - t4) * 1e3)
+        cand = _finish(fit, P, N, tree, cfg, f"global+{cfg.backend}", True, timings, viewpoint)
+        if _better(cand, best, accept):
+            best = cand
+        else:
+            best = dataclasses.replace(best, timings_ms=timings)
+        if accept is not None and accept(best):
+            break
+    return best

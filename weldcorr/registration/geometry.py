@@ -1,0 +1,70 @@
+"""Small rigid-motion and point-cloud helpers shared by the registration modules (metres)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices: (..., 3) -> (..., 3, 3) with skew(a) @ b = a x b."""
+    z = np.zeros(v.shape[:-1])
+    x, y, w = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack(
+        [np.stack([z, -w, y], -1), np.stack([w, z, -x], -1), np.stack([-y, x, z], -1)], -2
+    )
+
+
+def rotation_from_vector(omega: np.ndarray) -> np.ndarray:
+    """Rodrigues: rotation vector (radians) -> 3x3 rotation matrix."""
+    theta = float(np.linalg.norm(omega))
+    if theta < 1e-12:
+        return np.eye(3) + skew(omega)
+    k = skew(omega / theta)
+    return np.eye(3) + np.sin(theta) * k + (1.0 - np.cos(theta)) * (k @ k)
+
+
+def twist_to_matrix(delta: np.ndarray) -> np.ndarray:
+    """A left increment (omega, v) -> 4x4 [R(omega), v]; exact to first order."""
+    T = np.eye(4)
+    T[:3, :3] = rotation_from_vector(delta[:3])
+    T[:3, 3] = delta[3:]
+    return T
+
+
+def translation(t: np.ndarray) -> np.ndarray:
+    """4x4 pure translation."""
+    T = np.eye(4)
+    T[:3, 3] = t
+    return T
+
+
+def transform(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Apply a 4x4 transform to (N, 3) points."""
+    return pts @ T[:3, :3].T + T[:3, 3]
+
+
+def voxel_downsample(
+    pts: np.ndarray, voxel: float, normals: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Mean point (and renormalized mean normal) per voxel; voxel <= 0 returns the input."""
+    if voxel <= 0.0 or len(pts) == 0:
+        return pts, normals
+    keys = np.floor((pts - pts.min(axis=0)) / voxel).astype(np.int64)
+    dims = keys.max(axis=0) + 1
+    flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
+    _, inverse, counts = np.unique(flat, return_inverse=True, return_counts=True)
+    out = np.zeros((len(counts), 3))
+    np.add.at(out, inverse, pts)
+    out /= counts[:, None]
+    if normals is None:
+        return out, None
+    nrm = np.zeros_like(out)
+    np.add.at(nrm, inverse, normals)
+    length = np.linalg.norm(nrm, axis=1, keepdims=True)
+    keep = length[:, 0] > 1e-9
+    return out[keep], nrm[keep] / length[keep]
+
+
+def radius_of_gyration(pts: np.ndarray) -> float:
+    """RMS distance of the points from their centroid (metres)."""
+    return float(np.sqrt(np.mean(np.sum((pts - pts.mean(axis=0)) ** 2, axis=1))))

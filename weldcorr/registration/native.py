@@ -1,0 +1,204 @@
+"""Nonlinear ICP: Levenberg-Marquardt on a robust point-to-plane + point-to-point cost.
+
+Coarse to fine.
+
+The model (points and exact CAD normals, nominal pose, base frame) is moved onto the scene. Work
+is done in a frame centred on the model's centroid so that rotation and translation steps are
+well conditioned; increments are applied on the left (T <- dT . T). Per iteration: transform the
+model, find each point's nearest scene point within the level's correspondence distance (k-d
+tree), weight the pairs with the robust kernel, and take one LM step on those fixed pairs (the
+damping grows until the step lowers the cost). A level ends when the step is below the
+convergence thresholds or after its iteration limit.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from weldcorr.config.registration import LevelConfig, RegistrationConfig
+from weldcorr.registration import kernels
+from weldcorr.registration.geometry import (
+    skew,
+    transform,
+    translation,
+    twist_to_matrix,
+    voxel_downsample,
+)
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class LocalFit:
+    """Result of a local registration: T maps nominal model points onto the scene."""
+
+    T: np.ndarray
+    iterations: int
+    converged: bool
+
+
+def _residuals(P, N, Q, T, w_p2p):
+    """Point-to-plane residuals (N,) and point-to-point residual vectors (N, 3)."""
+    p = transform(T, P)
+    n = N @ T[:3, :3].T
+    e = p - Q
+    return p, n, np.einsum("ij,ij->i", n, e), e
+
+
+def _cost(kind, c, r_pl, e, w_p2p):
+    total = kernels.cost(kind, r_pl, c)
+    if w_p2p > 0.0:
+        total += w_p2p * kernels.cost(kind, np.linalg.norm(e, axis=1), c)
+    return total
+
+
+def _normal_equations(p, n, q, r_pl, e, kind, c, w_p2p):
+    """Gauss-Newton H and g for the left increment (omega, v)."""
+    w = kernels.weights(kind, r_pl, c)
+    J = np.hstack([np.cross(q, n), n])  # d r_pl / d(omega, v), normals rotating with the model
+    Jw = J * w[:, None]
+    H = J.T @ Jw
+    g = Jw.T @ r_pl
+    if w_p2p > 0.0:
+        wp = w_p2p * kernels.weights(kind, np.linalg.norm(e, axis=1), c)
+        S = skew(p)  # d e / d omega = -[p]x
+        sw = wp.sum()
+        sum_s = np.einsum("i,ijk->jk", wp, S)
+        H[:3, :3] += np.einsum("i,ikj,ikl->jl", wp, S, S)
+        H[:3, 3:] += -sum_s.T
+        H[3:, :3] += -sum_s
+        H[3:, 3:] += sw * np.eye(3)
+        g[:3] += np.einsum("i,ikj,ik->j", wp, -S, e)
+        g[3:] += (wp[:, None] * e).sum(axis=0)
+    return H, g, int(np.count_nonzero(w))
+
+
+def _run_level(P, N, tree, Q, T, level: LevelConfig, cfg: RegistrationConfig, QN=None,
+               viewpoint=None):
+    """Iterate one schedule level from T (centred frame); returns (T, iterations, converged).
+
+    With a ``viewpoint`` (centred frame), model points turned away from it at the current pose
+    take no part: the camera cannot see them, so any partner found for them is wrong.
+    """
+    kind, c, w_p2p = cfg.kernel, level.kernel_scale_m, cfg.point_to_point_weight
+    lam = cfg.lm_initial_lambda
+    for it in range(1, level.max_iterations + 1):
+        p = transform(T, P)
+        d, idx = tree.query(p, distance_upper_bound=level.max_correspondence_m,
+                            workers=cfg.num_threads)
+        ok = np.isfinite(d)
+        if viewpoint is not None:
+            ok &= np.einsum("ij,ij->i", N @ T[:3, :3].T, viewpoint - p) > 0.0
+        if QN is not None:  # pairs whose surfaces disagree in direction are not the same surface
+            cos = np.abs(np.einsum("ij,ij->i", N @ T[:3, :3].T, QN[np.minimum(idx, len(Q) - 1)]))
+            ok &= cos >= cfg_cos(cfg)
+        if np.count_nonzero(ok) < 6:
+            log.debug("level voxel=%.4f: only %d pairs", level.voxel_m, np.count_nonzero(ok))
+            return T, it, False
+        Pk, Nk, q = P[ok], N[ok], Q[idx[ok]]
+        p, n, r_pl, e = _residuals(Pk, Nk, q, T, w_p2p)
+        H, g, used = _normal_equations(p, n, q, r_pl, e, kind, c, w_p2p)
+        if used < 6:
+            return T, it, False
+        base = _cost(kind, c, r_pl, e, w_p2p)
+        diag = np.diag(np.diag(H)) + 1e-12 * np.eye(6)
+        for _ in range(10):
+            try:
+                delta = -np.linalg.solve(H + lam * diag, g)
+            except np.linalg.LinAlgError:
+                lam = max(lam * 10.0, 1e-6)
+                continue
+            T_new = twist_to_matrix(delta) @ T
+            _, _, r_new, e_new = _residuals(Pk, Nk, q, T_new, w_p2p)
+            if _cost(kind, c, r_new, e_new, w_p2p) <= base:
+                lam = max(lam / 3.0, 1e-9)
+                break
+            lam = max(lam * 5.0, 1e-6)
+        else:
+            return T, it, True  # no step lowers the cost: at a minimum for these pairs
+        T = T_new
+        if (np.linalg.norm(delta[3:]) < cfg.translation_epsilon_m
+                and np.linalg.norm(delta[:3]) < cfg.rotation_epsilon_rad):
+            return T, it, True
+    return T, level.max_iterations, False
+
+
+def cfg_cos(cfg: RegistrationConfig) -> float:
+    """Cosine of the largest angle allowed between paired model and scene normals."""
+    return float(np.cos(np.radians(cfg.normal_max_angle_deg)))
+
+
+def scene_normals(Q: np.ndarray, radius: float) -> np.ndarray:
+    """Unsigned scene normals (PCA of neighbours within ``radius``, Open3D)."""
+    import open3d as o3d
+
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(Q))
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=20))
+    return np.asarray(pc.normals)
+
+
+def _coarse_score(P, tree, T, radius) -> int:
+    """Number of model points with a scene point within ``radius`` at pose T (centred frame)."""
+    d, _ = tree.query(transform(T, P), distance_upper_bound=radius)
+    return int(np.count_nonzero(np.isfinite(d)))
+
+
+def start_poses(P0: np.ndarray, Q0: np.ndarray, T: np.ndarray, cfg: RegistrationConfig):
+    """Starting poses for the coarse level (centred frame): T, and T shifted centroid on centroid.
+
+    The second start helps when the ROI holds little but the part: the centroids of the visible
+    surfaces then agree to a few millimetres whatever the displacement.
+    """
+    starts = [T]
+    if cfg.centroid_start:
+        shift = Q0.mean(axis=0) - transform(T, P0).mean(axis=0)
+        starts.append(translation(shift) @ T)
+    return starts
+
+
+def register_native(
+    model_pts: np.ndarray,
+    model_normals: np.ndarray,
+    scene_pts: np.ndarray,
+    cfg: RegistrationConfig,
+    T_init: np.ndarray,
+    viewpoint: np.ndarray | None = None,
+) -> LocalFit:
+    """Robust LM ICP of the model onto the scene from ``T_init`` (4x4 correction, base frame).
+
+    ``viewpoint``: the camera centre (base frame), to leave out model points facing away.
+
+    The coarse level runs from each of ``start_poses``; the finer levels continue from the one
+    that leaves the most model points close to the scene.
+    """
+    centre = model_pts.mean(axis=0)
+    S, S_inv = translation(-centre), translation(centre)
+    P0, Q0 = model_pts - centre, scene_pts - centre
+    T = S @ T_init @ S_inv
+    view = None if viewpoint is None else np.asarray(viewpoint, dtype=float) - centre
+    total, converged = 0, False
+    for k, level in enumerate(cfg.schedule):
+        P, N = voxel_downsample(P0, level.voxel_m, model_normals)
+        Q, _ = voxel_downsample(Q0, level.voxel_m)
+        tree = cKDTree(Q)
+        if k == 0:
+            runs = [_run_level(P, N, tree, Q, T_s, level, cfg, None, view)
+                    for T_s in start_poses(P0, Q0, T, cfg)]
+            radius = max(level.voxel_m, cfg.fitness_tolerance_m)
+            scores = [_coarse_score(P, tree, run[0], radius) for run in runs]
+            T, its, converged = runs[int(np.argmax(scores))]
+            its = sum(run[1] for run in runs)
+            log.debug("coarse starts scored %s", scores)
+        else:
+            QN = None
+            if cfg.normal_max_angle_deg < 90.0:
+                QN = scene_normals(Q, max(3.0 * level.voxel_m, cfg.normal_radius_m))
+            T, its, converged = _run_level(P, N, tree, Q, T, level, cfg, QN, view)
+        total += its
+        log.debug("level voxel=%.4f m: %d iterations, converged=%s", level.voxel_m, its,
+                  converged)
+    return LocalFit(S_inv @ T @ S, total, converged)

@@ -1,0 +1,101 @@
+"""The registration result and its fit constraint (the contract the pipeline and the gates read)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+AXES = ("x", "y", "z")
+#: Names of the six parameters, in the order of ``Constraint.per_axis`` (rotation first).
+DIRECTIONS = (
+    "rotation about x", "rotation about y", "rotation about z",
+    "translation along x", "translation along y", "translation along z",
+)
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """How well the final point-to-plane fit pins down each of the six pose directions.
+
+    The information matrix is built in a frame centred on the model's centroid, with rotations
+    scaled by the model's radius of gyration (``radius_m``) so that a rotation and a translation
+    that move the surface by the same distance weigh the same, and divided by the number of
+    inliers (so a value is the mean squared normal component of a unit motion: 0 = the surface
+    slides freely, about 1/3 = an evenly curved surface).
+
+    - ``eigenvalues``: six values, ascending; ``eigenvectors[:, i]`` belongs to value i
+      (first three components rotation x, y, z scaled by ``radius_m``, last three translation).
+    - ``per_axis``: the information left along each named axis once the other five are free
+      (1 / (H^-1)_ii), in ``DIRECTIONS`` order.
+    - ``weak``: names of the directions below the threshold, e.g. 'translation along x'.
+    """
+
+    eigenvalues: tuple[float, ...]
+    eigenvectors: np.ndarray
+    per_axis: tuple[float, ...]
+    weak: tuple[str, ...]
+    radius_m: float
+    threshold: float
+
+    @property
+    def min_eigenvalue(self) -> float:
+        """The weakest direction's normalized information (NaN when unknown)."""
+        return float(self.eigenvalues[0]) if self.eigenvalues else float("nan")
+
+    def as_list(self) -> list[float]:
+        """The six eigenvalues as plain floats (the ``quality.constraint`` of the JSON contract)."""
+        return [float(v) for v in self.eigenvalues]
+
+    @classmethod
+    def unknown(cls, threshold: float = 0.0) -> Constraint:
+        """A constraint that fails every gate (NaN everywhere), for failed registrations."""
+        nan6 = tuple([float("nan")] * 6)
+        return cls(nan6, np.full((6, 6), np.nan), nan6, ("unknown",), float("nan"), threshold)
+
+
+@dataclass(frozen=True)
+class RegistrationResult:
+    """Outcome of ``align``.
+
+    ``T`` is the correction C (4x4, base frame, metres): measured = C . nominal, i.e. it maps the
+    nominal model points onto the scene. ``fitness`` is the share of model points with a scene
+    point within the fitness tolerance (of those the camera can see at the found pose, when the
+    viewpoint is known), ``rmse_m`` the RMS point-to-plane distance of those inliers (distance
+    of the scene point from the model surface, so it reflects noise, not point spacing).
+    """
+
+    T: np.ndarray
+    fitness: float
+    rmse_m: float
+    constraint: Constraint
+    method: str
+    iterations: int
+    used_global: bool
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    converged: bool = True
+    centre_m: np.ndarray | None = None  # the model's centroid at the nominal pose, base frame
+
+    @property
+    def translation_m(self) -> float:
+        """How far the correction moves the model's centroid (metres; the origin without one)."""
+        return shift_of(self.T, self.centre_m)
+
+    @property
+    def rotation_rad(self) -> float:
+        """Angle of the correction's rotation (radians)."""
+        return rotation_angle(self.T[:3, :3])
+
+
+def shift_of(T: np.ndarray, centre_m: np.ndarray | None) -> float:
+    """Distance (m) T moves ``centre_m`` (the origin when None); NaN in gives NaN out."""
+    c = np.zeros(3) if centre_m is None else np.asarray(centre_m, dtype=float)
+    return float(np.linalg.norm(T[:3, :3] @ c + T[:3, 3] - c))
+
+
+def rotation_angle(R: np.ndarray) -> float:
+    """Angle (radians) of a 3x3 rotation matrix; NaN in gives NaN out."""
+    c = (float(np.trace(R)) - 1.0) / 2.0
+    if not np.isfinite(c):
+        return float("nan")
+    return float(np.arccos(np.clip(c, -1.0, 1.0)))

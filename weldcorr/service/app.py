@@ -1,0 +1,47 @@
+"""``create_app(config)``: the cell service. Nothing is built at import; the lifespan builds and
+closes the :class:`~weldcorr.service.runtime.CellRuntime` (camera, record, controller, worker)."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+from fastapi.staticfiles import StaticFiles
+
+from weldcorr import __version__
+from weldcorr.config.cell import CellConfig
+from weldcorr.service.errors import install_error_handlers
+from weldcorr.service.limits import BodyLimit
+from weldcorr.service.routes import ROUTERS
+from weldcorr.service.routes.page import STATIC
+from weldcorr.sources import CameraSource
+
+log = logging.getLogger(__name__)
+
+
+def create_app(config: CellConfig, *, source: CameraSource | None = None) -> FastAPI:
+    """The FastAPI app for one cell. ``source`` replaces the configured camera (tests, demo)."""
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        from weldcorr.service.runtime import CellRuntime
+
+        runtime = CellRuntime(config, source=source)
+        app.state.runtime = runtime
+        log.info("cell %r: camera %s, controller %s, data %s", config.name,
+                 runtime.source.name, runtime.controller.address, config.data_dir)
+        try:
+            yield
+        finally:
+            runtime.close()
+
+    app = FastAPI(title="weldcorr cell service", version=__version__, lifespan=lifespan,
+                  description="Capture, align and send pose corrections to a KUKA robot.")
+    install_error_handlers(app)
+    for router in ROUTERS:
+        app.include_router(router)
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    app.add_middleware(BodyLimit, max_bytes=config.api.max_request_bytes)
+    return app

@@ -1,0 +1,63 @@
+"""Bearer tokens with roles. ``operator`` may capture, align and send; ``viewer`` may only read.
+
+Tokens come from the cell configuration. Each presented token is compared with every configured
+one by ``hmac.compare_digest`` (constant time, no early exit), so timing tells nothing about which
+prefix matched. With no token configured the service makes one operator token at start and writes
+it to ``<data_dir>/api-token`` (mode 0600) rather than run open.
+"""
+
+from __future__ import annotations
+
+import hmac
+import logging
+import os
+import secrets
+from dataclasses import dataclass
+from pathlib import Path
+
+from weldcorr.config.cell import TokenConfig
+
+log = logging.getLogger(__name__)
+
+ROLES = {"viewer": 0, "operator": 1}
+
+
+@dataclass(frozen=True)
+class Principal:
+    """Who called: the token's name and role (logged with every capture, alignment and send)."""
+
+    name: str
+    role: str
+
+    def may(self, role: str) -> bool:
+        return ROLES[self.role] >= ROLES[role]
+
+
+class TokenTable:
+    def __init__(self, tokens: list[TokenConfig]) -> None:
+        self._tokens = [(t.token.get_secret_value().encode(), Principal(t.name, t.role))
+                        for t in tokens]
+
+    def lookup(self, presented: str) -> Principal | None:
+        """The principal for a presented token, or None (constant time over all tokens)."""
+        given = presented.encode("utf-8", "replace")
+        found = None
+        for secret, principal in self._tokens:
+            if hmac.compare_digest(given, secret) and found is None:
+                found = principal
+        return found
+
+
+def generated_token(data_dir: Path) -> TokenConfig:
+    """The operator token kept in ``<data_dir>/api-token`` (created once, mode 0600)."""
+    path = Path(data_dir) / "api-token"
+    if path.is_file():
+        secret = path.read_text().strip()
+    else:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        secret = secrets.token_urlsafe(24)
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w") as fh:
+            fh.write(secret + "\n")
+    log.warning("no API tokens configured: using the operator token in %s", path)
+    return TokenConfig(name="local-operator", token=secret, role="operator")

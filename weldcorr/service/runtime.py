@@ -1,0 +1,243 @@
+"""One cell at run time: the camera, the record, the controller link and the alignment worker.
+
+Built by the app's lifespan (never at import). Captures and alignments run on one worker thread
+(the event loop stays free); at most one runs at a time and ``api.alignment_queue`` more may
+wait, others get BusyError (HTTP 429). A send is guarded by an atomic claim in the store, so an
+alignment's correction is written at most once, and only when accepted and fresh.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+
+from weldcorr.config.cell import CellConfig, model_path, pipeline_for, validate_cell
+from weldcorr.errors import BusyError, ConflictError, InputError, NotFoundError
+from weldcorr.service.auth import Principal, TokenTable, generated_token
+from weldcorr.service.controller import ControllerLink, controller_error
+from weldcorr.service.store import Store
+from weldcorr.sources import CameraSource, open_source
+
+log = logging.getLogger(__name__)
+T = TypeVar("T")
+
+
+class CellRuntime:
+    """Everything one cell's service needs, created at start and closed at stop."""
+
+    def __init__(self, cfg: CellConfig, source: CameraSource | None = None) -> None:
+        validate_cell(cfg)
+        self.cfg = cfg
+        self.pipelines = {name: pipeline_for(cfg, name) for name in cfg.parts}
+        self.store = Store(cfg.data_dir)
+        if self.store.interrupted_sends:
+            log.warning("%d send(s) were cut off by a stop; recorded as not sent",
+                        self.store.interrupted_sends)
+        self.calibration: np.ndarray | None = None
+        if cfg.calibration is not None:
+            from weldcorr.calibration import load_calibration
+
+            self.calibration = load_calibration(cfg.calibration)
+        tokens = list(cfg.api.tokens) or [generated_token(cfg.data_dir)]
+        self.tokens = TokenTable(tokens)
+        self.source = source if source is not None else open_source(cfg)
+        self.controller = ControllerLink(cfg.controller)
+        self._worker = ThreadPoolExecutor(1, thread_name_prefix="weldcorr-align")
+        self._preview_worker = ThreadPoolExecutor(1, thread_name_prefix="weldcorr-preview")
+        self._previews: dict[int, Future[Path | None]] = {}
+        self._models: dict[str, Any] = {}
+        self._busy: list[tuple[str, float]] = []
+
+    def close(self) -> None:
+        self._worker.shutdown(wait=True, cancel_futures=True)
+        self._preview_worker.shutdown(wait=True, cancel_futures=True)
+        self.source.close()
+        self.store.close()
+
+    # admission --------------------------------------------------------------------------------
+    @property
+    def busy(self) -> bool:
+        return bool(self._busy)
+
+    @contextmanager
+    def _admit(self, what: str) -> Iterator[None]:
+        """Admit one job (runs on the event loop thread, so no lock is needed)."""
+        if len(self._busy) > self.cfg.api.alignment_queue:
+            running, since = self._busy[0]
+            raise BusyError(
+                f"the cell is busy: {running} running for {time.time() - since:.1f} s; one "
+                "alignment runs at a time, retry when it has finished")
+        self._busy.append((what, time.time()))
+        try:
+            yield
+        finally:
+            self._busy.pop(0)
+
+    async def _run(self, fn: Callable[..., T], *args: Any) -> T:
+        return await asyncio.get_running_loop().run_in_executor(self._worker, fn, *args)
+
+    # capture ----------------------------------------------------------------------------------
+    def _capture_job(self, who: str, n: int) -> int:
+        cap = self.source.capture(n)
+        return self.store.add_capture(requested_by=who, source=self.source.name,
+                                      frames=cap.frames, T_base_camera=cap.T_base_camera,
+                                      meta=cap.meta)
+
+    async def capture(self, who: Principal, n: int | None) -> dict[str, Any]:
+        n = n or self.cfg.camera.frames
+        with self._admit(f"capture of {n} frames for {who.name}"):
+            cid = await self._run(self._capture_job, who.name, n)
+        log.info("capture %d: %d frames from %s for %s", cid, n, self.source.name, who.name)
+        return self.capture_row(cid)
+
+    def capture_row(self, cid: int) -> dict[str, Any]:
+        row = self.store.capture(cid)
+        if row is None:
+            raise NotFoundError(f"capture {cid} does not exist")
+        return row
+
+    # alignment --------------------------------------------------------------------------------
+    def part_name(self, part: str | None) -> str:
+        name = part or self.cfg.default_part or next(iter(self.cfg.parts))
+        if name not in self.cfg.parts:
+            known = ", ".join(self.cfg.parts)
+            raise NotFoundError(f"part {name!r} is not configured; parts: {known}")
+        return name
+
+    def _model(self, part: str) -> Any:
+        if part not in self._models:
+            from weldcorr.pipeline import PartModel
+
+            pc = self.cfg.parts[part]
+            self._models[part] = PartModel.load(model_path(pc), units=pc.units)
+        return self._models[part]
+
+    def _align_job(self, who: str, cid: int, part: str) -> int:
+        from weldcorr.pipeline import run_alignment
+
+        cap = self.capture_row(cid)
+        frames = self.store.frames(cid)
+        if self.calibration is not None:
+            T_base_camera = self.calibration
+        elif cap["T_base_camera"] is not None:
+            T_base_camera = np.asarray(cap["T_base_camera"], dtype=np.float64)
+        else:
+            raise InputError(f"capture {cid} has no T_base_camera and the cell has no calibration")
+        result = run_alignment(self._model(part), frames, T_base_camera, self.pipelines[part])
+        data = result.to_json()
+        aid = self.store.add_alignment(capture_id=cid, part=part, requested_by=who, result=data)
+        for done in [k for k, f in self._previews.items() if f.done()]:
+            del self._previews[done]
+        self._previews[aid] = self._preview_worker.submit(self._preview_job, aid, result)
+        log.info("alignment %d of capture %d (%s) for %s: accepted=%s reasons=%s kuka=%s",
+                 aid, cid, part, who, data["accepted"], data["reasons"],
+                 data["correction"]["kuka"])
+        return aid
+
+    def _preview_job(self, aid: int, result: Any) -> Path | None:
+        path = self.store.data_dir / "previews" / f"{aid:06d}.png"
+        try:
+            path.write_bytes(result.preview_png())
+        except Exception:  # noqa: BLE001 - a missing picture must not break the record
+            log.exception("preview of alignment %d failed", aid)
+            return None
+        self.store.set_preview(aid, path)
+        return path
+
+    async def align(self, who: Principal, cid: int, part: str | None) -> dict[str, Any]:
+        name = self.part_name(part)
+        self.capture_row(cid)
+        with self._admit(f"alignment of capture {cid} for {who.name}"):
+            aid = await self._run(self._align_job, who.name, cid, name)
+        return self.alignment_row(aid)
+
+    def alignment_row(self, aid: int) -> dict[str, Any]:
+        row = self.store.alignment(aid)
+        if row is None:
+            raise NotFoundError(f"alignment {aid} does not exist")
+        return row
+
+    async def preview(self, aid: int, wait_s: float = 30.0) -> Path:
+        row = self.alignment_row(aid)
+        fut = self._previews.get(aid)
+        if fut is not None and not fut.done():
+            await asyncio.wait_for(asyncio.wrap_future(fut), wait_s)
+            row = self.alignment_row(aid)
+        if not row["preview"] or not Path(row["preview"]).is_file():
+            raise NotFoundError(f"alignment {aid} has no preview picture")
+        return Path(row["preview"])
+
+    async def cycle(self, who: Principal, n: int | None, part: str | None,
+                    send: bool) -> dict[str, Any]:
+        """Capture, align and (when asked and accepted) send, in one call."""
+        n = n or self.cfg.camera.frames
+        name = self.part_name(part)
+        with self._admit(f"cycle ({name}) for {who.name}"):
+            cid = await self._run(self._capture_job, who.name, n)
+            aid = await self._run(self._align_job, who.name, cid, name)
+        alignment = self.alignment_row(aid)
+        out: dict[str, Any] = {"capture": self.capture_row(cid), "alignment": alignment,
+                               "sent": False, "send": None}
+        if not send:
+            out["note"] = "not sent: send was not requested"
+        elif not alignment["accepted"]:
+            out["note"] = "not sent: rejected by the gates: " + "; ".join(
+                alignment["result"]["reasons"])
+        else:
+            out["send"] = await self.send(who, aid)
+            out["sent"] = True
+            out["alignment"] = self.alignment_row(aid)
+            out["note"] = f"sent as CORR_SEQ {out['send']['seq']}"
+        return out
+
+    # send -------------------------------------------------------------------------------------
+    async def send(self, who: Principal, aid: int) -> dict[str, Any]:
+        """Write alignment ``aid``'s correction to the robot, once; ConflictError when refused."""
+        row = self.alignment_row(aid)
+        if not row["accepted"]:
+            reasons = "; ".join(row["result"].get("reasons", [])) or "no reason recorded"
+            raise ConflictError(f"alignment {aid} was rejected by the quality gates ({reasons}); "
+                                "a rejected correction is never sent")
+        if row["send_state"] == "sent":
+            done = next(s for s in reversed(row["sends"]) if s["ok"])
+            raise ConflictError(f"alignment {aid} was already sent (send {done['id']}, CORR_SEQ "
+                                f"{done['seq']}, by {done['requested_by']}); each correction is "
+                                "sent once: capture and align again")
+        if row["send_state"] == "sending":
+            raise ConflictError(f"alignment {aid} is being sent right now")
+        cap = self.capture_row(row["capture_id"])
+        age = time.time() - cap["created_at"]
+        limit = self.cfg.api.max_capture_age_s
+        if age > limit:
+            raise ConflictError(f"alignment {aid} is from capture {cap['id']} taken {age:.0f} s "
+                                f"ago, older than the {limit:g} s limit; capture and align again")
+        if not self.store.claim_send(aid):
+            raise ConflictError(f"alignment {aid} was sent or is being sent by another request")
+        kuka = {k: float(v) for k, v in row["result"]["correction"]["kuka"].items()}
+        sid = self.store.start_send(alignment_id=aid, capture_id=cap["id"], requested_by=who.name,
+                                    controller=self.controller.address,
+                                    mode=self.cfg.controller.variables.mode, correction=kuka)
+        try:
+            outcome = await self.controller.send_correction(kuka)
+        except BaseException as exc:
+            self.store.finish_send(sid, ok=False, error=f"send interrupted: {exc!r}")
+            raise
+        self.store.finish_send(sid, ok=outcome.ok, seq=outcome.seq, read_back=outcome.read_back,
+                               error=outcome.error, step=outcome.step, answer=outcome.answer)
+        log.info("send %d: alignment=%d capture=%d by=%s controller=%s mode=%s correction=%s "
+                 "ok=%s seq=%s read_back=%s error=%s step=%s answer=%r", sid, aid, cap["id"],
+                 who.name, self.controller.address, outcome.mode, kuka, outcome.ok, outcome.seq,
+                 outcome.read_back, outcome.error, outcome.step, outcome.answer)
+        if not outcome.ok:
+            raise controller_error(outcome, self.controller.address, aid)
+        sent = self.store.send(sid)
+        assert sent is not None
+        return sent

@@ -1,0 +1,109 @@
+"""Request (``...In``) and response (``...Out``) models of the HTTP API."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class _In(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class CaptureIn(_In):
+    frames: int | None = Field(default=None, ge=1, le=50, description="default: camera.frames")
+
+
+class CaptureOut(BaseModel):
+    id: int
+    created_at: float = Field(description="UNIX time, s")
+    requested_by: str
+    source: str
+    n_frames: int
+    shape: list[int]
+
+
+class AlignmentIn(_In):
+    capture_id: int = Field(ge=1)
+    part: str | None = Field(default=None, max_length=128, description="default: default_part")
+
+
+class SendOut(BaseModel):
+    id: int
+    alignment_id: int
+    capture_id: int
+    requested_by: str
+    started_at: float
+    finished_at: float | None
+    ok: bool | None
+    controller: str
+    mode: str
+    correction: dict[str, float] = Field(description="x y z mm, a b c deg, as written")
+    seq: int | None = Field(description="CORR_SEQ after the write")
+    read_back: dict[str, str] | None = Field(description="what the controller read back")
+    error: str | None
+    step: str | None
+    answer: str | None
+
+
+class AlignmentOut(BaseModel):
+    id: int
+    capture_id: int
+    part: str
+    created_at: float
+    requested_by: str
+    accepted: bool
+    send_state: Literal["not_sent", "sending", "sent", "failed"]
+    result: dict[str, Any] = Field(description="the `weldcorr align --json` object")
+    preview_url: str
+    sends: list[SendOut]
+
+
+class CycleIn(_In):
+    frames: int | None = Field(default=None, ge=1, le=50)
+    part: str | None = Field(default=None, max_length=128)
+    send: bool = Field(default=False, description="send when the gates accept")
+
+
+class CycleOut(BaseModel):
+    capture: CaptureOut
+    alignment: AlignmentOut
+    sent: bool
+    send: SendOut | None
+    note: str
+
+
+class HistoryOut(BaseModel):
+    data: list[AlignmentOut]
+    count: int
+
+
+class ControllerOut(BaseModel):
+    address: str
+    reachable: bool
+    version: str | None
+    checked_at: float | None
+    last_ok_read_at: float | None
+    values: dict[str, str]
+    error: str | None
+    variables: list[str] = Field(description="the only variables this service writes")
+    mode: str
+
+
+class StatusOut(BaseModel):
+    cell: str
+    camera: dict[str, Any]
+    controller: ControllerOut
+    busy: bool
+    parts: list[str]
+    default_part: str
+    last_correction: SendOut | None
+    counts: dict[str, int]
+    principal: str
+    role: str
+
+
+class HealthOut(BaseModel):
+    status: Literal["ok"]
+    version: str

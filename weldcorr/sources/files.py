@@ -1,0 +1,82 @@
+"""Replay frames from a folder, the way many cameras' own software drops captures.
+
+The folder holds frame files matching a pattern (default ``frame_*.npy``: (H, W, 3) float32,
+camera coordinates, metres, NaN = no return; the layout ``weldcorr scene`` writes) and optionally a
+``calibration.json`` (``T_base_camera``) and ``ground_truth.json`` (the true C, for tests). A
+capture of ``n`` frames takes the next ``n`` files in name order and wraps around at the end.
+Other formats (.pcd, .ply) go through ``weldcorr.frames`` when the pattern selects them.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from weldcorr.errors import ConfigError, InputError
+from weldcorr.sources.base import Capture, check_frames
+
+if TYPE_CHECKING:
+    from weldcorr.config.cell import CellConfig
+
+
+class FilesSource:
+    """Frames read from ``folder``; fresh file list on every capture (new files are seen)."""
+
+    name = "files"
+
+    def __init__(self, folder: Path, pattern: str = "frame_*.npy") -> None:
+        self.folder = Path(folder)
+        if not self.folder.is_dir():
+            raise ConfigError(f"camera.folder: {self.folder} is not a folder")
+        self.pattern = pattern
+        self._next = 0
+        self.captures = 0
+
+    @classmethod
+    def from_config(cls, cfg: CellConfig) -> FilesSource:
+        if cfg.camera.folder is None:
+            raise ConfigError("camera.folder: the files source needs a folder")
+        return cls(cfg.camera.folder, cfg.camera.pattern)
+
+    def files(self) -> list[Path]:
+        return sorted(p for p in self.folder.glob(self.pattern) if p.is_file())
+
+    def capture(self, n: int) -> Capture:
+        """The next ``n`` frames (wrapping), with the folder's calibration when it has one."""
+        files = self.files()
+        if not files:
+            raise InputError(f"files source: no files matching {self.pattern!r} in {self.folder}")
+        picked = [files[(self._next + i) % len(files)] for i in range(min(n, len(files)))]
+        self._next = (self._next + len(picked)) % len(files)
+        frames = [_read_frame(p) for p in picked]
+        meta: dict[str, Any] = {"source": self.name, "files": [p.name for p in picked]}
+        truth = self.folder / "ground_truth.json"
+        if truth.is_file():
+            meta["C_true"] = json.loads(truth.read_text())["matrix"]
+        self.captures += 1
+        checked = check_frames(frames, f"files source {self.folder}")
+        return Capture(checked, self._calibration(), meta)
+
+    def _calibration(self) -> np.ndarray | None:
+        path = self.folder / "calibration.json"
+        if not path.is_file():
+            return None
+        from weldcorr.calibration import load_calibration
+
+        return load_calibration(path)
+
+    def describe(self) -> dict[str, Any]:
+        return {"source": self.name, "folder": str(self.folder), "pattern": self.pattern,
+                "files": len(self.files()), "captures": self.captures}
+
+    def close(self) -> None:
+        return None
+
+
+def _read_frame(path: Path) -> np.ndarray:
+    from weldcorr.frames import read_frame
+
+    return np.asarray(read_frame(path))
