@@ -16,17 +16,31 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import os
 import statistics
 import subprocess
 import sys
 import time
 from collections.abc import AsyncIterator
+from pathlib import Path
 
 from kvp_client import Correction, CorrectionVariables, KvpClient, write_correction
+
+SERVER_PID: int | None = None
+
+
+def cpu_s(pid: int) -> float | None:
+    """User + system CPU seconds of a process (Linux /proc), None elsewhere."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 @contextlib.asynccontextmanager
 async def server(inprocess: bool) -> AsyncIterator[int]:
+    global SERVER_PID
     if inprocess:
         from fake_controller.server import FakeController
 
@@ -42,6 +56,7 @@ async def server(inprocess: bool) -> AsyncIterator[int]:
         assert proc.stdout is not None
         line = proc.stdout.readline()
         port = int(line.rsplit(":", 1)[1])
+        SERVER_PID = proc.pid
         yield port
     finally:
         proc.terminate()
@@ -87,12 +102,23 @@ async def bench(port: int, n_lat: int, n_corr: int, n_tp: int) -> dict[str, floa
         items = [("TRANSLZ", f"{i % 1000}.25") for i in range(n_tp * 4)]
         await c.write_many(items[:500])
         rates = []
+        s0 = cpu_s(SERVER_PID) if SERVER_PID else None
+        c0 = time.process_time()
         for _ in range(3):
             t = time.perf_counter()
             await c.write_many(items)
             rates.append(len(items) / (time.perf_counter() - t))
         print(f"pipelined writes (1 conn)   median {statistics.median(rates):,.0f} /s")
         out["pipelined_per_s"] = statistics.median(rates)
+        n = 3 * len(items)
+        client_us = (time.process_time() - c0) / n * 1e6
+        s1 = cpu_s(SERVER_PID) if SERVER_PID else None
+        if s0 is not None and s1 is not None:
+            server_us = (s1 - s0) / n * 1e6
+            print(
+                f"  CPU per pipelined write: client {client_us:.1f} us, server {server_us:.1f} us"
+                f" -> {1e6 / max(client_us, server_us):,.0f} /s with a free core each"
+            )
     return out
 
 
@@ -100,7 +126,11 @@ async def main_async(args: argparse.Namespace) -> int:
     scale = 0.2 if args.quick else 1.0
     async with server(args.inprocess) as port:
         where = "in-process" if args.inprocess else "separate process"
-        print(f"fake controller ({where}) on 127.0.0.1:{port}")
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+        print(
+            f"fake controller ({where}) on 127.0.0.1:{port}; {os.cpu_count()} CPUs, "
+            f"load average {load:.1f}"
+        )
         res = await bench(port, int(2000 * scale), int(500 * scale), int(5000 * scale))
     ok = res["correction_reals_ms"] < 2.0 and res["pipelined_per_s"] >= 10_000
     print(

@@ -106,9 +106,10 @@ def run_simulated(spec: dict, scenes_dir: Path) -> dict:
     V = np.asarray(load_mesh(scene.model_path, "mm").vertices)
     cfg = pipeline_config(spec["set"])
     run_alignment(part, scene.frames, scene.T_base_camera, cfg)  # warm the model-sample cache
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = run_alignment(part, scene.frames, scene.T_base_camera, cfg)
     total_ms = (time.perf_counter() - t0) * 1e3
+    cpu_ms = (time.process_time() - c0) * 1e3  # CPU time: less sensitive to a busy machine
     err = vertex_errors_mm(V, scene.C_true, res.correction)
     base_err = np.full(len(V), np.inf)
     if len(res.scene_points) >= 10:
@@ -129,7 +130,7 @@ def run_simulated(spec: dict, scenes_dir: Path) -> dict:
         "fitness": float(res.fitness), "rmse_mm": float(res.rmse_m * 1e3),
         "constraint_min": float(min(res.constraint)) if res.constraint else float("nan"),
         "weak": list(getattr(res, "weak", [])),
-        "total_ms": total_ms, "timings_ms": {k: float(v) for k, v in res.timings_ms.items()},
+        "total_ms": total_ms, "cpu_ms": cpu_ms, "timings_ms": {k: float(v) for k, v in res.timings_ms.items()},
         "scene_points": len(res.scene_points), "model_points": len(res.model_points),
     }
 
@@ -253,6 +254,7 @@ def summarize(rows: list[dict]) -> dict:
             "p2p_within_target": sum(r["p2p_mean_mm"] <= TARGET_MEAN_MM
                                      and r["p2p_max_mm"] <= TARGET_MAX_MM for r in rs),
             "median_total_ms": statistics.median(r["total_ms"] for r in rs),
+            "median_cpu_ms": statistics.median(r["cpu_ms"] for r in rs),
         }
     local = [r for r in rows if r["set"] == "local" and r["accepted"]]
     if local:
@@ -318,6 +320,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{r['name']:<28} {flag} mean {r['mean_mm']:7.3f} max {r['max_mm']:7.3f} mm "
               f"rot {r['rot_deg']:6.3f} deg | p2p max {r['p2p_max_mm']:7.2f} | fit "
               f"{r['fitness']:.2f} rmse {r['rmse_mm']:.2f} | {r['total_ms']:5.0f} ms "
+              f"(cpu {r['cpu_ms']:5.0f}) "
               f"{r['method']} {'; '.join(r['reasons'])[:80]}", flush=True)
     real = run_real(args.quick) if "real" in sets else []
     for r in real:

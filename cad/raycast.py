@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from collections import OrderedDict
 from collections.abc import Sequence
 
@@ -11,6 +12,7 @@ import trimesh
 
 _CACHE: OrderedDict[tuple, o3d.t.geometry.RaycastingScene] = OrderedDict()
 _CACHE_SIZE = 16
+_LOCK = threading.Lock()
 
 
 def _key(meshes: Sequence[trimesh.Trimesh]) -> tuple:
@@ -19,19 +21,25 @@ def _key(meshes: Sequence[trimesh.Trimesh]) -> tuple:
 
 
 def raycasting_scene(meshes: Sequence[trimesh.Trimesh]) -> o3d.t.geometry.RaycastingScene:
-    """An Open3D RaycastingScene of ``meshes``; geometry id i is meshes[i]. Cached (LRU)."""
+    """An Open3D RaycastingScene of ``meshes``; geometry id i is meshes[i].
+
+    Cached (LRU, thread-safe) by mesh identity and content hash, so repeated renders and
+    visibility queries of the same meshes skip building the BVH.
+    """
     key = _key(meshes)
-    scene = _CACHE.get(key)
-    if scene is not None:
-        _CACHE.move_to_end(key)
-        return scene
+    with _LOCK:
+        scene = _CACHE.get(key)
+        if scene is not None:
+            _CACHE.move_to_end(key)
+            return scene
     scene = o3d.t.geometry.RaycastingScene()
     for m in meshes:
         scene.add_triangles(o3d.core.Tensor(np.ascontiguousarray(m.vertices, dtype=np.float32)),
                             o3d.core.Tensor(np.ascontiguousarray(m.faces, dtype=np.uint32)))
-    _CACHE[key] = scene
-    if len(_CACHE) > _CACHE_SIZE:
-        _CACHE.popitem(last=False)
+    with _LOCK:
+        _CACHE[key] = scene
+        while len(_CACHE) > _CACHE_SIZE:
+            _CACHE.popitem(last=False)
     return scene
 
 

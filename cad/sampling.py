@@ -16,7 +16,7 @@ from cad.camera import Intrinsics
 from cad.raycast import cast, raycasting_scene
 
 #: Oversampling factor of the even-spacing option before Poisson-disk elimination.
-EVEN_OVERSAMPLE = 5
+EVEN_OVERSAMPLE = 3
 #: Surfaces seen at a larger angle of incidence (deg) count as not visible: a time-of-flight
 #: camera returns almost nothing there (Kinect v2 drops out from about 70-85 deg).
 MAX_INCIDENCE_DEG = 80.0
@@ -115,18 +115,18 @@ def sample_visible(mesh: trimesh.Trimesh, T_base_camera: np.ndarray, intrinsics:
         raise ValueError(f"sample_visible: n must be positive, got {n}")
     rng = np.random.default_rng(seed)
     pts_all, nrm_all = [], []
-    m = 3 * n
-    found = 0
-    for _ in range(4):
+    m, tried, found = 3 * n, 0, 0
+    for _ in range(4):  # oversample; draw more if the visible share is small
         pts, nrm = _uniform(mesh, m, rng)
         keep, turned = visible_mask(mesh, pts, nrm, T_base_camera, intrinsics, margin_m,
                                     max_incidence_deg=max_incidence_deg)
         pts_all.append(pts[keep])
         nrm_all.append(turned[keep])
+        tried += m
         found += int(keep.sum())
         if found >= n:
             break
-        share = max(found / ((len(pts_all)) * m), 0.02)
+        share = max(found / tried, 0.02)
         m = int(min(50 * n, 1.2 * (n - found) / share) + 16)
     pts, nrm = np.concatenate(pts_all), np.concatenate(nrm_all)
     if len(pts) > n:

@@ -1,7 +1,7 @@
 """KUKAVARPROXY client: a pure codec (``protocol``), KRL values, an asyncio client and a verified
 correction writer. Imports nothing from the rest of the project."""
 
-from kvp_client.client import KvpClient, format_value
+from kvp_client.client import KvpClient
 from kvp_client.correction import (
     Correction,
     CorrectionReport,
@@ -23,6 +23,7 @@ from kvp_client.errors import (
     WriteFailed,
 )
 from kvp_client.sync import SyncKvpClient
+from kvp_client.typed import format_value
 from kvp_client.values import E6Axis, E6Pos, Frame, KrlEnum, Pos
 
 __all__ = [

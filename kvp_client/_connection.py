@@ -105,12 +105,7 @@ class Connection(asyncio.Protocol):
 
     # used by the client ---
     def send(self, entry: Pending, data: bytes) -> None:
-        if self.closed or self.transport is None:
-            raise self.error or ConnectionLost(f"connection to {self.address} is closed")
-        self.pending[entry.request.id] = entry
-        if self.trace is not None:
-            self.trace("send", data)
-        self.transport.write(data)
+        self.send_many([entry], data)
 
     def send_many(self, entries: list[Pending], data: bytes) -> None:
         """Register ``entries`` and write their concatenated bytes in one write."""

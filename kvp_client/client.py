@@ -26,9 +26,8 @@ import contextlib
 import logging
 from collections.abc import Iterable
 from types import TracebackType
-from typing import Self, TypeVar
+from typing import Self
 
-from kvp_client import values as kv
 from kvp_client._connection import Connection, Pending, Trace
 from kvp_client.errors import (
     ClientLimitReached,
@@ -41,27 +40,12 @@ from kvp_client.errors import (
     WriteFailed,
 )
 from kvp_client.protocol import ID_MODULO, MAX_REQUEST_BYTES, ReadRequest, Reply, WriteRequest
+from kvp_client.typed import TypedCalls
 
 logger = logging.getLogger(__name__)
 
-S = TypeVar("S", kv.Frame, kv.Pos, kv.E6Pos, kv.E6Axis)
-KrlValue = bool | int | float | str | kv.KrlEnum | kv.Frame | kv.Pos | kv.E6Pos | kv.E6Axis
 
-
-def format_value(value: KrlValue) -> str:
-    """KRL text for a Python value: bool, int, float, str (quoted), KrlEnum or a structure."""
-    if isinstance(value, bool):
-        return kv.format_bool(value)
-    if isinstance(value, int):
-        return kv.format_int(value)
-    if isinstance(value, float):
-        return kv.format_real(value)
-    if isinstance(value, str):
-        return kv.format_string(value)
-    return value.to_krl()
-
-
-class KvpClient:
+class KvpClient(TypedCalls):
     """Client of one KUKAVARPROXY server (``host``:``port``, default 7000). Times in seconds."""
 
     def __init__(
@@ -165,18 +149,11 @@ class KvpClient:
         The echo proves nothing about what was stored: read the variable back to verify.
         """
         request = WriteRequest(self._take_id(), name, value)
-        logger.info("kvp write %s id=%d %s=%s", self.address, request.id, name, value)
+        self._log_write(request)
         try:
             reply = await self.request(request, timeout_s)
         except KvpError as exc:
-            logger.warning(
-                "kvp write %s id=%d %s=%s: no answer: %s",
-                self.address,
-                request.id,
-                name,
-                value,
-                exc,
-            )
+            self._log_write(request, f"no answer: {exc}")
             raise
         return self._checked_write(name, value, reply)
 
@@ -199,7 +176,7 @@ class KvpClient:
         items = list(items)
         requests = [WriteRequest(self._take_id(), n, v) for n, v in items]
         for r in requests:
-            logger.info("kvp write %s id=%d %s=%s", self.address, r.id, r.name, r.value)
+            self._log_write(r)
         replies = await self._batch(requests, timeout_s)
         return [self._checked_write(n, v, r) for (n, v), r in zip(items, replies, strict=True)]
 
@@ -218,20 +195,23 @@ class KvpClient:
         ]
         for r in requests:
             if isinstance(r, WriteRequest):
-                logger.info("kvp write %s id=%d %s=%s", self.address, r.id, r.name, r.value)
+                self._log_write(r)
         replies = await self._batch(requests, timeout_s)
         for r, reply in zip(requests, replies, strict=True):
             if isinstance(r, WriteRequest) and reply.value != r.value:
                 self._checked_write(r.name, r.value, reply)  # raises, closes the connection
             if isinstance(r, WriteRequest) and not reply.ok:
-                logger.warning(
-                    "kvp write %s id=%d %s=%s FAILED on the controller",
-                    self.address,
-                    r.id,
-                    r.name,
-                    r.value,
-                )
+                self._log_write(r, "FAILED on the controller (failure tail)")
         return replies
+
+    def _log_write(self, r: WriteRequest, problem: str = "") -> None:
+        """One line per write (INFO when sent, WARNING for a problem): what went to the robot."""
+        if problem:
+            logger.warning(
+                "kvp write %s id=%d %s=%s: %s", self.address, r.id, r.name, r.value, problem
+            )
+        else:
+            logger.info("kvp write %s id=%d %s=%s", self.address, r.id, r.name, r.value)
 
     def _checked_write(self, name: str, value: str, reply: Reply) -> str:
         try:
@@ -240,33 +220,6 @@ class KvpClient:
             if self._conn is not None:
                 self._conn.fail(exc)  # an echo that differs: the stream cannot be trusted
             raise
-
-    # typed helpers ---
-    async def read_int(self, name: str) -> int:
-        return kv.parse_int(await self.read(name))
-
-    async def read_real(self, name: str) -> float:
-        return kv.parse_real(await self.read(name))
-
-    async def read_bool(self, name: str) -> bool:
-        return kv.parse_bool(await self.read(name))
-
-    async def read_string(self, name: str) -> str:
-        """Read a CHAR array; pass ``NAME`` or ``NAME[]``."""
-        return kv.parse_string(await self.read(name if name.endswith("[]") else name + "[]"))
-
-    async def read_enum(self, name: str) -> kv.KrlEnum:
-        return kv.KrlEnum.parse(await self.read(name))
-
-    async def read_struct(self, name: str, cls: type[S]) -> S:
-        return cls.parse(await self.read(name))
-
-    async def read_frame(self, name: str) -> kv.Frame:
-        return kv.Frame.parse(await self.read(name))
-
-    async def write_value(self, name: str, value: KrlValue) -> str:
-        """Write a typed value (bool, int, float, str, KrlEnum, Frame, Pos, E6Pos, E6Axis)."""
-        return await self.write(name, format_value(value))
 
     # machinery ------------------------------------------------------------------------------------
     def _take_id(self) -> int:
@@ -319,10 +272,12 @@ class KvpClient:
         data: list[bytes] = []
         size = 0
         conn.max_in_flight_bytes = self.max_in_flight_bytes
+        # half-window writes: the next one goes out while the server answers the previous one
+        chunk_limit = max(self.max_in_flight_bytes // 2, 64)
         try:
             for r in requests:
                 encoded = r.encode()
-                if chunk and size + len(encoded) > self.max_in_flight_bytes:
+                if chunk and size + len(encoded) > chunk_limit:
                     await conn.reserve(size)
                     conn.send_many(chunk, b"".join(data))
                     chunk, data, size = [], [], 0
@@ -484,9 +439,12 @@ class KvpClient:
         loop = asyncio.get_running_loop()
         while True:
             conn = self._conn
-            idle = loop.time() - conn.last_io if conn is not None else 0.0
-            if conn is None or conn.closed or idle < self.keepalive_s or self._lock.locked():
-                await asyncio.sleep(max(self.keepalive_s - idle, 0.01))
+            if conn is None or conn.closed:  # the next real call reconnects; nothing to keep
+                await asyncio.sleep(self.keepalive_s)
+                continue
+            idle = loop.time() - conn.last_io
+            if idle < self.keepalive_s or self._lock.locked():
+                await asyncio.sleep(max(self.keepalive_s - idle, self.keepalive_s / 10))
                 continue
             try:
                 await self.read(self.keepalive_variable)

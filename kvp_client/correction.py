@@ -6,7 +6,7 @@ Protocol (both modes), each step named as it appears in :class:`CorrectionError`
 2. ``read_seq``     the counter must be an INT;
 3. ``write``        ``reals``: six REAL writes; ``frame``: one FRAME write (one assignment);
 4. ``verify``       read every written variable back and compare within float32 tolerance
-                    (and the controller's printing: at least MAX_PRINT_TOL);
+                    (plus the controller's printing, at most MAX_PRINT_TOL);
 5. ``increment_seq`` write seq + 1 (wrapping to 1 after the INT maximum) and read it back;
 6. ``set_valid``    write ``TRUE`` into the valid flag and read it back.
 
@@ -108,7 +108,8 @@ def real_matches(sent: float, read_text: str) -> bool:
     decimals = len(mantissa.split(".")[1]) if "." in mantissa else 0
     exponent = int(read_text.strip().upper().split("E")[1]) if "E" in read_text.upper() else 0
     print_tol = 0.5 * 10.0 ** (exponent - decimals)
-    tol = max(4 * FLOAT32_EPS * abs(sent), ABS_TOL, min(print_tol, MAX_PRINT_TOL))
+    # the two errors add up: float32 storage, then the controller's rounding when printing
+    tol = max(4 * FLOAT32_EPS * abs(sent), ABS_TOL) + min(print_tol, MAX_PRINT_TOL)
     return abs(got - sent) <= tol
 
 

@@ -21,6 +21,7 @@ import enum
 import re
 import struct
 from dataclasses import dataclass
+from typing import ClassVar
 
 from kvp_client.errors import LocalProtocolError, RemoteProtocolError
 
@@ -40,7 +41,7 @@ TAIL_FAILURE = b"\x00\x01\x00"
 _U16 = struct.Struct(">H")
 _HEAD = struct.Struct(">HHBH")  # id, len, mode, name_len / value_len
 _ID_LEN = struct.Struct(">HH")
-_CONTROL = re.compile(rb"[\x00-\x1f\x7f]")
+_CONTROL = re.compile(r"[\x00-\x1f\x7f]")
 
 
 class Mode(enum.IntEnum):
@@ -50,21 +51,21 @@ class Mode(enum.IntEnum):
     WRITE = 1
 
 
-def _check_text(kind: str, text: str, *, allow_empty: bool) -> bytes:
-    if not isinstance(text, str):
+def _check_text(kind: str, text: str, *, allow_empty: bool) -> int:
+    """Validate a name or value; returns its length in bytes (ASCII: one byte per character)."""
+    if type(text) is not str:
         raise LocalProtocolError(f"{kind} must be str, not {type(text).__name__}")
-    if not text and not allow_empty:
-        raise LocalProtocolError(f"{kind} must not be empty")
     if not text.isascii():
         raise LocalProtocolError(f"{kind} {text!r} is not ASCII (the server passes raw bytes)")
-    data = text.encode("ascii")
-    if _CONTROL.search(data):
+    if _CONTROL.search(text):
         raise LocalProtocolError(f"{kind} {text!r} contains control characters")
-    return data
+    if not text and not allow_empty:
+        raise LocalProtocolError(f"{kind} must not be empty")
+    return len(text)
 
 
 def _check_id(request_id: int) -> None:
-    if not isinstance(request_id, int) or not 0 <= request_id < ID_MODULO:
+    if type(request_id) is not int or not 0 <= request_id < ID_MODULO:
         raise LocalProtocolError(f"request id {request_id!r} is not in 0..65535")
 
 
@@ -74,23 +75,28 @@ class ReadRequest:
 
     id: int
     name: str
+    mode: ClassVar[Mode] = Mode.READ
 
     def __post_init__(self) -> None:
         _check_id(self.id)
-        size = HEADER_BYTES + 3 + len(_check_text("variable name", self.name, allow_empty=False))
+        size = HEADER_BYTES + 3 + _check_text("variable name", self.name, allow_empty=False)
         if size > MAX_REQUEST_BYTES:
             raise LocalProtocolError(
                 f"read of {self.name[:40]!r}...: request of {size} bytes exceeds the server's "
                 f"{MAX_REQUEST_BYTES}-byte read"
             )
 
-    @property
-    def mode(self) -> Mode:
-        return Mode.READ
+    @classmethod
+    def _parsed(cls, request_id: int, name: str) -> ReadRequest:
+        """Built by the decoder from bytes that already passed its checks (h11's _parsed)."""
+        obj = object.__new__(cls)
+        object.__setattr__(obj, "id", request_id)
+        object.__setattr__(obj, "name", name)
+        return obj
 
     def encode(self) -> bytes:
         name = self.name.encode("ascii")
-        return _HEAD.pack(self.id, 3 + len(name), Mode.READ, len(name)) + name
+        return _HEAD.pack(self.id, 3 + len(name), 0, len(name)) + name
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,30 +106,37 @@ class WriteRequest:
     id: int
     name: str
     value: str
+    mode: ClassVar[Mode] = Mode.WRITE
 
     def __post_init__(self) -> None:
         _check_id(self.id)
-        name = _check_text("variable name", self.name, allow_empty=False)
-        value = _check_text(f"value for {self.name}", self.value, allow_empty=True)
-        size = HEADER_BYTES + 5 + len(name) + len(value)
+        size = HEADER_BYTES + 5 + _check_text("variable name", self.name, allow_empty=False)
+        size += _check_text(f"value for {self.name}", self.value, allow_empty=True)
         if size > MAX_REQUEST_BYTES:
             raise LocalProtocolError(
                 f"write to {self.name!r}: request of {size} bytes exceeds the server's "
                 f"{MAX_REQUEST_BYTES}-byte read (never truncated)"
             )
 
-    @property
-    def mode(self) -> Mode:
-        return Mode.WRITE
+    @classmethod
+    def _parsed(cls, request_id: int, name: str, value: str) -> WriteRequest:
+        """Built by the decoder from bytes that already passed its checks (h11's _parsed)."""
+        obj = object.__new__(cls)
+        object.__setattr__(obj, "id", request_id)
+        object.__setattr__(obj, "name", name)
+        object.__setattr__(obj, "value", value)
+        return obj
 
     def encode(self) -> bytes:
         name = self.name.encode("ascii")
         value = self.value.encode("ascii")
-        return (
-            _HEAD.pack(self.id, 5 + len(name) + len(value), Mode.WRITE, len(name))
-            + name
-            + _U16.pack(len(value))
-            + value
+        return b"".join(
+            (
+                _HEAD.pack(self.id, 5 + len(name) + len(value), 1, len(name)),
+                name,
+                _U16.pack(len(value)),
+                value,
+            )
         )
 
 
@@ -152,6 +165,13 @@ class Reply:
             raise LocalProtocolError("reply value must be latin-1 text") from exc
         if size > MAX_REPLY_VALUE_BYTES:
             raise LocalProtocolError("reply value too long for a 16-bit length")
+
+    @classmethod
+    def _parsed(cls, rid: int, mode: int, value: str, ok: bool, tail: bytes) -> Reply:
+        obj = object.__new__(cls)
+        for k, v in (("id", rid), ("mode", mode), ("value", value), ("ok", ok), ("tail", tail)):
+            object.__setattr__(obj, k, v)
+        return obj
 
     @classmethod
     def success(cls, request_id: int, mode: int, value: str) -> Reply:
@@ -220,7 +240,7 @@ class ReplyDecoder:
                     break
                 tail = bytes(buf[end - 3 : end])
                 value = buf[pos + 7 : end - 3].decode("latin-1")
-                replies.append(Reply(rid, mode, value, tail[2] == 1, tail))
+                replies.append(Reply._parsed(rid, mode, value, tail[2] == 1, tail))
                 pos = end
             if n - pos >= 4 and _U16.unpack_from(buf, pos + 2)[0] < 6:
                 length = _U16.unpack_from(buf, pos + 2)[0]
@@ -307,12 +327,12 @@ def _parse_body(rid: int, mode: int, body: bytes) -> Request | UnknownModeReques
         if mode == Mode.READ:
             if rest:
                 raise RemoteProtocolError(f"request id {rid}: {len(rest)} extra bytes after a read")
-            return ReadRequest(rid, name)
+            return ReadRequest._parsed(rid, name)
         if len(rest) < 2:
             raise RemoteProtocolError(f"request id {rid}: write without a value length")
         (value_len,) = _U16.unpack_from(rest, 0)
         if len(rest) != 2 + value_len:
             raise RemoteProtocolError(f"request id {rid}: value length {value_len} does not fit")
-        return WriteRequest(rid, name, rest[2:].decode("ascii"))
+        return WriteRequest._parsed(rid, name, rest[2:].decode("ascii"))
     except (UnicodeDecodeError, LocalProtocolError) as exc:
         raise RemoteProtocolError(f"request id {rid}: {exc}") from exc

@@ -13,13 +13,14 @@ from types import TracebackType
 from typing import Any, Self
 
 from kvp_client import values as kv
-from kvp_client.client import KrlValue, KvpClient
+from kvp_client.client import KvpClient
 from kvp_client.correction import (
     Correction,
     CorrectionReport,
     CorrectionVariables,
     write_correction,
 )
+from kvp_client.typed import KrlValue
 
 
 class SyncKvpClient:

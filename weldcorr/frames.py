@@ -222,14 +222,17 @@ def estimate_intrinsics(
     if not is_organized(frame):
         return None
     H, W = frame.shape[:2]
-    pts = np.asarray(frame, dtype=np.float64).reshape(-1, 3)
-    good = np.flatnonzero(_returns(pts) & (pts[:, 2] > 0))
-    if len(good) < 100:
+    flat = np.asarray(frame).reshape(-1, 3)
+    every = np.arange(0, len(flat), 7)  # a sparse pixel subset is plenty for four numbers
+    sub = flat[every].astype(np.float64)
+    ok = _returns(sub) & (sub[:, 2] > 0)
+    if np.count_nonzero(ok) < 100:
         return None
-    pick = good[:: max(1, len(good) // 5000)]
+    pick = every[ok]
     v, u = np.divmod(pick, W)
+    sel = sub[ok]
     out = []
-    for pix, ratio in ((u, pts[pick, 0] / pts[pick, 2]), (v, pts[pick, 1] / pts[pick, 2])):
+    for pix, ratio in ((u, sel[:, 0] / sel[:, 2]), (v, sel[:, 1] / sel[:, 2])):
         A = np.stack([ratio, np.ones_like(ratio)], axis=1)
         sol, *_ = np.linalg.lstsq(A, pix.astype(np.float64), rcond=None)
         resid = pix - A @ sol

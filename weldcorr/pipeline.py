@@ -23,7 +23,7 @@ from weldcorr.filters.clusters import keep_touching_clusters
 from weldcorr.filters.mls import mls_smooth
 from weldcorr.filters.outliers import remove_statistical_outliers
 from weldcorr.filters.plane import find_support_plane, remove_plane
-from weldcorr.filters.roi import crop_box, roi_bounds
+from weldcorr.filters.roi import camera_box, crop_box, roi_bounds
 from weldcorr.filters.voxel import voxel_downsample
 from weldcorr.kuka import KukaPose, kuka_from_matrix
 from weldcorr.part_model import PartModel, intrinsics_for
@@ -168,14 +168,18 @@ def run_alignment(
         intrinsics = intrinsics_for(cfg.model.camera, combined if T_bc is not None else None)
         model_pts, model_nrm = part.samples(cfg.model, T_bc, intrinsics)
     lo, hi = part.bounds()
+    box = roi_bounds(np.stack([lo, hi]), flt.roi.margin_m) if flt.roi.enabled else None
     with timer.stage("to_base"):  # camera -> base frame
-        pts = fr.finite_points(combined)
+        pts = np.asarray(combined).reshape(-1, 3)
+        n_input = len(pts)
+        if box is not None and T_bc is not None:  # cheap pre-crop before the transform
+            pts = crop_box(pts, *camera_box(*box, T_bc))
+        pts = fr.finite_points(pts)
         if T_bc is not None:
             pts = pts @ T_bc[:3, :3].T + T_bc[:3, 3]
-    n_input = len(pts)
-    if flt.roi.enabled:  # crop early: everything after runs on the part's neighbourhood only
+    if box is not None:  # crop early: everything after runs on the part's neighbourhood only
         with timer.stage("roi"):
-            pts = crop_box(pts, *roi_bounds(np.stack([lo, hi]), flt.roi.margin_m))
+            pts = crop_box(pts, *box)
     if flt.plane.enabled and len(pts):  # the table under the part
         with timer.stage("plane"):
             pc = flt.plane
@@ -203,7 +207,7 @@ def run_alignment(
             c = flt.clusters
             pts = keep_touching_clusters(pts, lo - c.touch_margin_m, hi + c.touch_margin_m,
                                          c.eps_m, c.min_points, c.min_cluster_points)
-    log.info("scene: %d points in, %d after filtering; model: %d samples",
+    log.info("scene: %d pixels/points in, %d after filtering; model: %d samples",
              n_input, len(pts), len(model_pts))
     if len(pts) < flt.min_scene_points:
         return _rejected(f"scene has {len(pts)} points after filtering (need at least "

@@ -9,9 +9,12 @@ from collections.abc import AsyncIterator
 from typing import Any
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fake_controller.faults import FaultPlan
 from fake_controller.server import FakeController
+from fake_controller.store import VariableStore
 from kvp_client import (
     Correction,
     CorrectionError,
@@ -22,6 +25,7 @@ from kvp_client import (
     write_correction,
 )
 from kvp_client.correction import real_matches
+from kvp_client.values import format_real, parse_struct
 
 CORR = Correction(1.234567, -2.5, 0.125, 0.5, -0.25, 10.0)
 REALS = ("TRANSLX", "TRANSLY", "TRANSLZ", "ROTATEA", "ROTATEB", "ROTATEC")
@@ -72,8 +76,6 @@ async def test_frame_mode_writes_one_frame_in_one_request() -> None:
 
 
 async def test_custom_variable_names_from_configuration() -> None:
-    from fake_controller.store import VariableStore
-
     store = VariableStore.from_decl_text(
         "DECL GLOBAL FRAME MY_F\nDECL GLOBAL BOOL MY_OK = TRUE\nDECL GLOBAL INT MY_N = 41\n"
     )
@@ -135,8 +137,6 @@ async def test_a_flag_that_cannot_be_cleared_stops_before_any_value() -> None:
 
 
 async def test_missing_counter_is_reported_at_read_seq() -> None:
-    from fake_controller.store import VariableStore
-
     store = VariableStore.from_decl_text("DECL GLOBAL BOOL CORR_VALID\nDECL GLOBAL REAL CORR_SEQ")
     async with pair(store=store) as (_, c):
         with pytest.raises(CorrectionError) as ei:
@@ -192,3 +192,26 @@ def test_invalid_corrections_and_variable_maps_are_refused() -> None:
         CorrectionVariables(mode="matrix")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="distinct"):
         CorrectionVariables(x="CORR_SEQ")
+
+
+@given(st.floats(min_value=-9999.0, max_value=9999.0, allow_nan=False))
+@settings(max_examples=300, deadline=None)
+def test_verification_accepts_every_value_the_controller_stores_and_prints(x: float) -> None:
+    store = VariableStore.default()
+    text = format_real(x)
+    assert store.write_text("TRANSLX", text) and store.write_text("CORR_FRAME.X", text)
+    assert real_matches(x, store.text("TRANSLX") or "")  # REAL: 9 significant digits
+    assert store.write_text("CORR_FRAME", f"{{X {text}}}")
+    _, items = parse_struct(store.text("CORR_FRAME") or "")
+    assert real_matches(x, items["X"])  # structure component: 6 significant digits
+
+
+@given(
+    st.floats(min_value=-9999.0, max_value=9999.0, allow_nan=False),
+    st.floats(min_value=0.01, max_value=100.0),
+)
+@settings(max_examples=200, deadline=None)
+def test_verification_rejects_values_off_by_a_hundredth_or_more(x: float, off: float) -> None:
+    store = VariableStore.default()
+    assert store.write_text("TRANSLX", format_real(x + off))
+    assert not real_matches(x, store.text("TRANSLX") or "")

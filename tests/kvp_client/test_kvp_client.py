@@ -17,6 +17,7 @@ from fake_controller.server import FakeController, running_in_thread
 from kvp_client import (
     ClientLimitReached,
     ConnectionLost,
+    E6Pos,
     EmptyRead,
     Frame,
     KrlEnum,
@@ -62,7 +63,7 @@ async def test_read_write_and_typed_helpers() -> None:
         await c.write_value("CORR_FRAME", Frame(1.5, -2.0, 0.25, 10.0, 0.0, -5.5))
         assert await c.read_frame("CORR_FRAME") == Frame(1.5, -2.0, 0.25, 10.0, 0.0, -5.5)
         assert await c.read_enum("$MODE_OP") == KrlEnum("T1")
-        assert (await c.read_struct("$POS_ACT", __import__("kvp_client").E6Pos)).s == 2
+        assert (await c.read_struct("$POS_ACT", E6Pos)).s == 2
         assert fc.store.get("TRANSLX") == 1.5
 
 
@@ -352,3 +353,37 @@ async def test_exchange_returns_raw_replies_in_order() -> None:
             (False, "1"),
         ]
         assert fc.written("TRANSLX") == ["2.5"]
+
+
+async def test_pipelining_keeps_at_most_2048_unanswered_bytes_on_the_wire() -> None:
+    from kvp_client.protocol import ReplyDecoder
+
+    decoder = ReplyDecoder()
+    state = {"sent": 0, "answered": 0, "peak": 0}
+    size = len(b"TRANSLX") + len(b"12.5") + 9  # one write request
+
+    def trace(direction: str, data: bytes) -> None:
+        if direction == "send":
+            state["sent"] += len(data)
+        else:
+            state["answered"] += len(decoder.feed(data))
+        state["peak"] = max(state["peak"], state["sent"] - state["answered"] * size)
+
+    async with pair({"pipelining": True, "probe": False, "trace": trace}) as (fc, c):
+        assert await c.write_many([("TRANSLX", "12.5")] * 1000) == ["12.5"] * 1000
+    assert 1024 <= state["peak"] <= 2048  # batches really overlap, and never beyond the window
+    assert len(fc.written("TRANSLX")) == 1000
+
+
+async def test_server_gone_midway_gives_connection_lost_then_a_clear_connect_error() -> None:
+    fc = FakeController()
+    await fc.start()
+    c = KvpClient("127.0.0.1", fc.port, connect_attempts=2, backoff_initial_s=0.01)
+    try:
+        await c.connect()
+        await fc.stop()
+        await wait_until(lambda: not c.connected)
+        with pytest.raises(ConnectionLost, match="after 2 attempts"):
+            await c.read("$OV_PRO")
+    finally:
+        await c.close()

@@ -54,7 +54,7 @@ def test_lines_and_correction_change_the_picture():
 def test_tolerates_nan_and_empty_clouds():
     scene, nominal, corrected = _clouds()
     scene[::7] = np.nan
-    assert _png(render_preview(scene, nominal, corrected, []))
+    assert _png(render_preview(scene, nominal, corrected, [])).size
     assert _png(render_preview(np.empty((0, 3)), nominal, corrected, ["no scene"])).size
     assert _png(render_preview(scene, np.empty((0, 3)), np.empty((0, 3)), ["no model"])).size
 

@@ -29,9 +29,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from weldcorr.config.cell import load_cell_config, validate_cell
+    from weldcorr.sources import open_source
 
     cfg = load_cell_config(args.config)
     validate_cell(cfg)
+    open_source(cfg).close()  # a missing camera library or device: one clear line, exit 2
     if args.check:
         say(f"configuration ok: cell {cfg.name!r}, parts {', '.join(cfg.parts)}, camera "
               f"{cfg.camera.source}, controller {cfg.controller.host}:{cfg.controller.port}")

@@ -50,7 +50,7 @@ class PlaneConfig(BaseModel):
     model_config = _STRICT
 
     enabled: bool = True
-    distance_m: float = Field(default=0.004, gt=0.0, description="inlier band; removed below it")
+    distance_m: float = Field(default=0.0025, gt=0.0, description="inlier band; removed below it")
     iterations: int = Field(default=200, ge=10)
     normal: tuple[float, float, float] | None = Field(
         default=(0.0, 0.0, 1.0), description="expected support normal in base (None: any)"

@@ -89,6 +89,12 @@ class RegistrationConfig(BaseModel):
         description="after the coarse level, pair only points whose normals agree (90 = off)",
     )
     normal_radius_m: float = Field(default=0.008, gt=0.0, description="scene normal estimation")
+    visibility_refine: bool = Field(
+        default=True,
+        description="with a viewpoint, drop model points hidden at the found pose and refine",
+    )
+    visibility_resolution_rad: float = Field(default=0.006, gt=0.0)
+    visibility_margin_m: float = Field(default=0.03, gt=0.0)
     centroid_start: bool = Field(
         default=True, description="also start the coarse level with the centroids matched"
     )

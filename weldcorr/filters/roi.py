@@ -23,3 +23,17 @@ def crop_box(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         col = pts[:, k]
         inside &= (col >= lo[k]) & (col <= hi[k])
     return pts[inside]
+
+
+def camera_box(lo: np.ndarray, hi: np.ndarray, T_base_camera: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Axis-aligned box in camera coordinates that holds the base-frame box lo..hi.
+
+    Cropping camera points to it first (cheap, before any transform) keeps a superset of the
+    points the base-frame crop keeps.
+    """
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                        for z in (lo[2], hi[2])])
+    T_camera_base = np.linalg.inv(np.asarray(T_base_camera, dtype=np.float64))
+    cam = corners @ T_camera_base[:3, :3].T + T_camera_base[:3, 3]
+    return cam.min(axis=0), cam.max(axis=0)

@@ -16,6 +16,7 @@ from weldcorr.registration.global_init import global_candidates
 from weldcorr.registration.native import LocalFit, register_native
 from weldcorr.registration.quality import constraint_of_fit, fitness_rmse
 from weldcorr.registration.result import Constraint, RegistrationResult
+from weldcorr.registration.visibility import visible_mask
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +61,7 @@ def _validated(model_pts, model_normals, scene_pts):
     return _check("model points (finite)", P, 10), N, Q
 
 
-def _facing(P, N, T, viewpoint, max_incidence_deg: float) -> np.ndarray:
+def _facing(P, N, T, viewpoint, max_incidence_deg: float = 90.0) -> np.ndarray:
     """Model points the camera at ``viewpoint`` can measure once moved by T: facing it, at an
     incidence below ``max_incidence_deg`` (depth cameras lose grazing surfaces). All without
     a viewpoint."""
@@ -73,6 +74,24 @@ def _facing(P, N, T, viewpoint, max_incidence_deg: float) -> np.ndarray:
     return cos > np.cos(np.radians(max_incidence_deg))
 
 
+def _refine_visible(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint):
+    """Model samples still visible at the found pose, and the fine levels re-run with them.
+
+    Returns (fit, P, N); unchanged when nothing is hidden (over 98 % of the samples kept).
+    """
+    if viewpoint is None or not cfg.visibility_refine or not np.isfinite(fit.T).all():
+        return fit, P, N
+    moved = P @ fit.T[:3, :3].T + fit.T[:3, 3]
+    keep = visible_mask(moved, N @ fit.T[:3, :3].T, viewpoint, cfg.visibility_resolution_rad,
+                        cfg.visibility_margin_m)
+    if np.count_nonzero(keep) >= 0.98 * len(P) or np.count_nonzero(keep) < 10:
+        return fit, P, N
+    fine = cfg.model_copy(update={"schedule": cfg.schedule[-2:], "centroid_start": False})
+    refit = register_native(P[keep], N[keep], Q, fine, fit.T, viewpoint)
+    log.debug("visibility refine: %d of %d samples visible", np.count_nonzero(keep), len(P))
+    return LocalFit(refit.T, fit.iterations + refit.iterations, refit.converged), P[keep], N[keep]
+
+
 def _finish(fit: LocalFit, P, N, tree, cfg, method, used_global, timings,
             viewpoint=None) -> RegistrationResult:
     t0 = time.perf_counter()
@@ -80,13 +99,19 @@ def _finish(fit: LocalFit, P, N, tree, cfg, method, used_global, timings,
     if not np.isfinite(T).all():
         return RegistrationResult(T, float("nan"), float("nan"), Constraint.unknown(),
                                   method, fit.iterations, used_global, timings, False, centre)
-    seen = _facing(P, N, T, viewpoint, cfg.fitness_max_incidence_deg)  # a surface turned away cannot count against the fit
+    # A surface turned away (or seen too obliquely to return light) cannot count against the fit.
+    seen = _facing(P, N, T, viewpoint, cfg.fitness_max_incidence_deg)
     if np.count_nonzero(seen) < 10:
         seen[:] = True
-    P, N = P[seen], N[seen]
-    fitness, rmse, inliers, _ = fitness_rmse(P, N, tree, T, cfg.fitness_tolerance_m,
-                                             cfg.num_threads)
-    constraint = constraint_of_fit(P, N, T, inliers, cfg.weak_constraint)
+    fitness, rmse, _, _ = fitness_rmse(P[seen], N[seen], tree, T, cfg.fitness_tolerance_m,
+                                       cfg.num_threads)
+    # The constraint counts every matched model point that faces the camera, however obliquely.
+    facing = _facing(P, N, T, viewpoint)
+    if np.count_nonzero(facing) < 10:
+        facing[:] = True
+    _, _, inliers, _ = fitness_rmse(P[facing], N[facing], tree, T, cfg.fitness_tolerance_m,
+                                    cfg.num_threads)
+    constraint = constraint_of_fit(P[facing], N[facing], T, inliers, cfg.weak_constraint)
     timings = dict(timings, quality=(time.perf_counter() - t0) * 1e3)
     return RegistrationResult(T, fitness, rmse, constraint, method, fit.iterations, used_global,
                               timings, fit.converged, centre)
@@ -141,9 +166,9 @@ def align(
                                   cfg.backend, 0, False, {}, False, P.mean(axis=0))
     t0 = time.perf_counter()
     tree = cKDTree(Q)
-    fit = _local(P, N, Q, cfg, T0, viewpoint)
+    fit, Pv, Nv = _refine_visible(_local(P, N, Q, cfg, T0, viewpoint), P, N, Q, cfg, viewpoint)
     t1 = time.perf_counter()
-    best = _finish(fit, P, N, tree, cfg, cfg.backend, False, {"local": (t1 - t0) * 1e3},
+    best = _finish(fit, Pv, Nv, tree, cfg, cfg.backend, False, {"local": (t1 - t0) * 1e3},
                    viewpoint)
     mode = cfg.global_init.mode
     if mode == "never":
@@ -159,10 +184,12 @@ def align(
              best.fitness, len(candidates), (t3 - t2) * 1e3)
     for T_g in candidates:
         t4 = time.perf_counter()
-        fit = _local(P, N, Q, cfg, T_g, viewpoint)
+        fit, Pv, Nv = _refine_visible(_local(P, N, Q, cfg, T_g, viewpoint), P, N, Q, cfg,
+                                      viewpoint)
         timings = dict(best.timings_ms, global_ms=(t3 - t2) * 1e3,
                        refine=(time.perf_counter() - t4) * 1e3)
-        cand = _finish(fit, P, N, tree, cfg, f"global+{cfg.backend}", True, timings, viewpoint)
+        cand = _finish(fit, Pv, Nv, tree, cfg, f"global+{cfg.backend}", True, timings,
+                       viewpoint)
         if _better(cand, best, accept):
             best = cand
         else:

@@ -21,5 +21,12 @@ async def _weldcorr_error(request: Request, exc: Exception) -> JSONResponse:
     return JSONResponse({"detail": str(exc), "error": type(exc).__name__}, status, headers=headers)
 
 
+async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
+    log.error("%s %s -> 500: %s", request.method, request.url.path, exc, exc_info=exc)
+    return JSONResponse({"detail": f"internal error ({type(exc).__name__}); nothing was sent; "
+                         "see the service log", "error": "InternalError"}, 500)
+
+
 def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(WeldcorrError, _weldcorr_error)
+    app.add_exception_handler(Exception, _unexpected)

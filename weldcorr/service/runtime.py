@@ -54,6 +54,7 @@ class CellRuntime:
         self._preview_worker = ThreadPoolExecutor(1, thread_name_prefix="weldcorr-preview")
         self._previews: dict[int, Future[Path | None]] = {}
         self._models: dict[str, Any] = {}
+        self._results: dict[int, Any] = {}  # alignment results whose picture is not drawn yet
         self._busy: list[tuple[str, float]] = []
 
     def close(self) -> None:
@@ -134,13 +135,21 @@ class CellRuntime:
         result = run_alignment(self._model(part), frames, T_base_camera, self.pipelines[part])
         data = result.to_json()
         aid = self.store.add_alignment(capture_id=cid, part=part, requested_by=who, result=data)
-        for done in [k for k, f in self._previews.items() if f.done()]:
-            del self._previews[done]
-        self._previews[aid] = self._preview_worker.submit(self._preview_job, aid, result)
+        self._results[aid] = result
         log.info("alignment %d of capture %d (%s) for %s: accepted=%s reasons=%s kuka=%s",
                  aid, cid, part, who, data["accepted"], data["reasons"],
                  data["correction"]["kuka"])
         return aid
+
+    def _schedule_preview(self, aid: int) -> None:
+        """Draw alignment ``aid``'s picture on the preview thread (after any send, so that a
+        PLC cycle's write to the robot does not compete with matplotlib for the CPU)."""
+        result = self._results.pop(aid, None)
+        if result is None:
+            return
+        for done in [k for k, f in self._previews.items() if f.done()]:
+            del self._previews[done]
+        self._previews[aid] = self._preview_worker.submit(self._preview_job, aid, result)
 
     def _preview_job(self, aid: int, result: Any) -> Path | None:
         path = self.store.data_dir / "previews" / f"{aid:06d}.png"
@@ -157,6 +166,7 @@ class CellRuntime:
         self.capture_row(cid)
         with self._admit(f"alignment of capture {cid} for {who.name}"):
             aid = await self._run(self._align_job, who.name, cid, name)
+        self._schedule_preview(aid)
         return self.alignment_row(aid)
 
     def alignment_row(self, aid: int) -> dict[str, Any]:
@@ -167,6 +177,7 @@ class CellRuntime:
 
     async def preview(self, aid: int, wait_s: float = 30.0) -> Path:
         row = self.alignment_row(aid)
+        self._schedule_preview(aid)
         fut = self._previews.get(aid)
         if fut is not None and not fut.done():
             await asyncio.wait_for(asyncio.wrap_future(fut), wait_s)
@@ -183,6 +194,13 @@ class CellRuntime:
         with self._admit(f"cycle ({name}) for {who.name}"):
             cid = await self._run(self._capture_job, who.name, n)
             aid = await self._run(self._align_job, who.name, cid, name)
+        try:
+            return await self._finish_cycle(who, cid, aid, send)
+        finally:
+            self._schedule_preview(aid)
+
+    async def _finish_cycle(self, who: Principal, cid: int, aid: int,
+                            send: bool) -> dict[str, Any]:
         alignment = self.alignment_row(aid)
         out: dict[str, Any] = {"capture": self.capture_row(cid), "alignment": alignment,
                                "sent": False, "send": None}

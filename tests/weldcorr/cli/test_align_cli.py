@@ -19,9 +19,9 @@ CONTRACT_KEYS = {"accepted", "reasons", "correction", "quality", "timings_ms"}
 def scene_dir(tmp_path_factory):
     from cad.scene import displacement, write_scene
 
-    C = displacement(-0.02, 0.025, 0.0, math.radians(-6.0), (0.8, 0.0, 0.0))
-    return write_scene(tmp_path_factory.mktemp("cli") / "scene", part="tframe", C=C,
-                       n_frames=3, seed=7, noise="kinect_v2")
+    C = displacement(0.03, -0.02, 0.0, math.radians(8.0), (0.8, 0.0, 0.0))
+    return write_scene(tmp_path_factory.mktemp("cli") / "scene", part="bracket", C=C,
+                       n_frames=5, seed=5, noise="kinect_v2")
 
 
 def _json_only(text: str) -> dict:
@@ -52,7 +52,7 @@ def test_explicit_frames_model_calibration_and_preview(scene_dir, tmp_path, caps
         args += ["--scene", str(f)]
     assert main(args) == 0
     out = capsys.readouterr().out
-    assert out.startswith("ACCEPTED") and "correction X" in out and "3 frame(s)" in out
+    assert out.startswith("ACCEPTED") and "correction X" in out and "5 frame(s)" in out
     assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
 
 
@@ -76,7 +76,9 @@ def test_config_file_is_used(scene_dir, tmp_path, capsys):
 
 def _bad_inputs(scene_dir, tmp_path):
     bad_calib = tmp_path / "calib.json"
-    bad_calib.write_text(json.dumps({"matrix": (2 * np.eye(4)).tolist()}))
+    scaled = np.eye(4)
+    scaled[:3, :3] *= 2.0
+    bad_calib.write_text(json.dumps({"matrix": scaled.tolist()}))
     bad_cfg = tmp_path / "c.toml"
     bad_cfg.write_text("[filters]\nnonsense = 1\n")
     txt = tmp_path / "frame.txt"

@@ -30,6 +30,26 @@ FAST_PIPELINE = {
 TEST_GATES = {"min_fitness": 0.5}
 
 
+OUR_THREADS = ("weldcorr-uvicorn", "weldcorr-align", "weldcorr-preview", "fake-controller")
+
+
+@pytest.fixture(autouse=True)
+def no_threads_left_behind() -> Iterator[None]:
+    """Fail a test that leaves a server, worker or fake-controller thread running."""
+    import threading
+    import time
+
+    yield
+    deadline = time.monotonic() + 5.0
+    while True:
+        left = [t.name for t in threading.enumerate()
+                if t.is_alive() and t.name.startswith(OUR_THREADS)]
+        if not left or time.monotonic() > deadline:
+            break
+        time.sleep(0.05)
+    assert not left, f"threads left running: {left}"
+
+
 def _fake_server_module() -> Any:
     try:
         from fake_controller import server

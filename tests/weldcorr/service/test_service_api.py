@@ -150,3 +150,27 @@ def test_generated_token_when_none_is_configured(tmp_path, fake_controller):
         token = token_file.read_text().strip()
         res = live.http.get("/status", headers={"Authorization": f"Bearer {token}"})
         assert res.status_code == 200 and res.json()["role"] == "operator"
+
+
+def test_a_short_queue_lets_one_alignment_wait(tmp_path, fake_controller):
+    import threading
+
+    cfg = make_config(tmp_path / "data", fake_controller.port, api={"alignment_queue": 1})
+    with live_service(cfg) as live:
+        cap = live.http.post("/captures", json={"frames": 3}, headers=AUTH_OP).json()
+        codes: list[int] = []
+        barrier = threading.Barrier(4)
+
+        def align():
+            barrier.wait()
+            codes.append(live.http.post("/alignments", json={"capture_id": cap["id"]},
+                                        headers=AUTH_OP).status_code)
+
+        threads = [threading.Thread(target=align) for _ in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert codes.count(201) >= 2 and 429 in codes, codes
+        busy = [c for c in codes if c == 429]
+        assert len(busy) <= 2

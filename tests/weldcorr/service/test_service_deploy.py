@@ -57,6 +57,13 @@ def test_example_config_checks_and_bad_config_is_one_clear_line(tmp_path):
     res = _weldcorr("serve", "--config", str(bad), "--check", timeout=60)
     assert res.returncode == 2
     assert "controller.port" in res.stderr and "Traceback" not in res.stderr
+    try:
+        import pyrealsense2  # noqa: F401
+    except ImportError:
+        rs = tmp_path / "rs.toml"
+        rs.write_text('[camera]\nsource = "realsense"\n')
+        res = _weldcorr("serve", "--config", str(rs), "--check", timeout=60)
+        assert res.returncode == 2 and "needs the pyrealsense2 package" in res.stderr
 
 
 def test_demo_runs_a_full_cycle(tmp_path):

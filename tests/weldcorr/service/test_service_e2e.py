@@ -231,20 +231,24 @@ def test_one_alignment_at_a_time(service):
 
     live = service
     cap = live.http.post("/captures", json={"frames": 3}, headers=AUTH_OP).json()
-    results: list[int] = []
+    results: list = []
 
     def align():
         results.append(live.http.post("/alignments", json={"capture_id": cap["id"]},
-                                      headers=AUTH_OP).status_code)
+                                      headers=AUTH_OP))
 
     threads = [threading.Thread(target=align) for _ in range(3)]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
-    assert sorted(results)[0] == 201 and 429 in results, results
-    busy = live.http.post("/cycle", json={}, headers=AUTH_OP)  # free again afterwards
-    assert busy.status_code == 200
+    codes = sorted(r.status_code for r in results)
+    assert codes[0] == 201 and 429 in codes, codes
+    busy = next(r for r in results if r.status_code == 429)
+    assert busy.json()["detail"].startswith("the cell is busy: alignment of capture")
+    assert busy.headers["retry-after"] == "1"
+    again = live.http.post("/cycle", json={}, headers=AUTH_OP)  # free again afterwards
+    assert again.status_code == 200
 
 
 def test_two_sends_at_once_write_once(service, fake_controller):

@@ -1,0 +1,97 @@
+"""``weldcorr scene``: writes a loadable scene folder within the bounds; clear errors."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from cad.scene import load_scene
+from weldcorr.cli import main
+
+
+def test_scene_command_writes_a_scene_within_bounds(tmp_path, capsys):
+    out = tmp_path / "scene"
+    rc = main(["scene", "--part", "tframe", "--out", str(out), "--frames", "2", "--seed", "5",
+               "--max-shift-mm", "30", "--max-rot-deg", "10", "--noise", "clean"])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    scene = load_scene(out)
+    assert len(scene.frames) == 2 and scene.part == "tframe" and scene.meta["seed"] == 5
+    assert scene.meta["noise"]["sigma_c0_mm"] == 0.0
+    C = scene.C_true
+    yaw = math.degrees(math.atan2(C[1, 0], C[0, 0]))
+    assert abs(yaw) <= 10.0 and math.isclose(yaw, summary["true_rot_deg"], abs_tol=1e-3)
+    assert np.all(np.abs(summary["true_shift_mm"][:2]) <= 30.0)
+    assert summary["scene"] == str(out)
+    # another seed, another displacement
+    out2 = tmp_path / "scene2"
+    assert main(["scene", "--part", "tframe", "--out", str(out2), "--frames", "1",
+                 "--seed", "6"]) == 0
+    assert not np.allclose(load_scene(out2).C_true, C)
+
+
+def test_scene_from_a_model_file_and_hard_options(tmp_path, capsys):
+    from cad.parts import sample_part_path
+
+    out = tmp_path / "s"
+    rc = main(["scene", "--model", str(sample_part_path("bracket")), "--out", str(out),
+               "--frames", "1", "--swap-part", "pipe", "--occlude", "0.3", "--no-clamp",
+               "--distractors", "0"])
+    assert rc == 0, capsys.readouterr().err
+    meta = load_scene(out).meta
+    assert meta["part"] == "bracket" and meta["swapped_part"] == "pipe"
+    assert meta["occlusion"] == 0.3 and meta["clamp"] is False and meta["distractors"] == 0
+
+
+@pytest.mark.parametrize("extra,msg", [
+    (["--part", "nope"], "unknown part"),
+    (["--part", "bracket", "--frames", "0"], "--frames"),
+    (["--part", "bracket", "--max-shift-mm", "-1"], "--max-shift-mm"),
+    (["--part", "bracket", "--max-rot-deg", "nan"], "--max-rot-deg"),
+    (["--part", "bracket", "--noise", "lidar"], "--noise"),
+    (["--part", "bracket", "--occlude", "1.5"], "--occlude"),
+    (["--part", "bracket", "--swap-part", "nope"], "--swap-part"),
+    (["--model", "MISSING.stl"], "no such file"),
+    (["--model", "BAD.stl"], "not a readable mesh|empty"),
+    (["--model", "BIG.stl", "--model-units", "m"], "absurd"),
+])
+def test_bad_input_is_one_line_exit_2(tmp_path, capsys, extra, msg):
+    (tmp_path / "BAD.stl").write_bytes(b"solid x\nthis is not an stl\n")
+    from cad.parts import sample_part_path
+
+    (tmp_path / "BIG.stl").write_bytes(sample_part_path("pipe").read_bytes())
+    extra = [str(tmp_path / e) if e.endswith(".stl") else e for e in extra]
+    rc = main(["scene", *extra, "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert len(err.splitlines()) == 1 and err.startswith("weldcorr scene: error:")
+    assert re.search(msg, err), err
+    assert not (tmp_path / "out" / "scene.json").exists()
+
+
+def test_refuses_a_non_empty_folder_without_force(tmp_path, capsys):
+    out = tmp_path / "busy"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    assert main(["scene", "--part", "pipe", "--out", str(out), "--frames", "1"]) == 2
+    assert "not empty" in capsys.readouterr().err
+    assert main(["scene", "--part", "pipe", "--out", str(out), "--frames", "1", "--force"]) == 0
+    assert (out / "keep.txt").read_text() == "mine" and (out / "scene.json").is_file()
+
+
+def test_console_script_subprocess(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "weldcorr", "scene", "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=60, check=False)
+    assert proc.returncode == 2 and "--part" in proc.stderr  # argparse: one of the two needed
+    proc = subprocess.run([sys.executable, "-m", "weldcorr", "scene", "--part", "pipe", "--out",
+                           str(tmp_path / "s"), "--frames", "1"],
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["part"] == "pipe"
+    assert load_scene(tmp_path / "s").frames[0].shape == (424, 512, 3)
