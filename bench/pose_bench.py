@@ -130,7 +130,8 @@ def run_simulated(spec: dict, scenes_dir: Path) -> dict:
         "fitness": float(res.fitness), "rmse_mm": float(res.rmse_m * 1e3),
         "constraint_min": float(min(res.constraint)) if res.constraint else float("nan"),
         "weak": list(getattr(res, "weak", [])),
-        "total_ms": total_ms, "cpu_ms": cpu_ms, "timings_ms": {k: float(v) for k, v in res.timings_ms.items()},
+        "total_ms": total_ms, "cpu_ms": cpu_ms,
+        "timings_ms": {k: float(v) for k, v in res.timings_ms.items()},
         "scene_points": len(res.scene_points), "model_points": len(res.model_points),
     }
 
@@ -143,12 +144,12 @@ def _load_cloud(path: Path):
     return pc
 
 
-def _normals(pc, radius: float, viewpoint=np.zeros(3)):
+def _normals(pc, radius: float, viewpoint: tuple = (0.0, 0.0, 0.0)):
     import open3d as o3d
 
     if not pc.has_normals():
         pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=30))
-    pc.orient_normals_towards_camera_location(viewpoint)
+    pc.orient_normals_towards_camera_location(np.asarray(viewpoint, dtype=float))
     return np.asarray(pc.points), np.asarray(pc.normals)
 
 
@@ -166,7 +167,8 @@ def run_real(quick: bool) -> list[dict]:
     g = REAL / "pcl_correspondence_grouping"
     M, MN = _normals(_load_cloud(g / "milk.pcd"), 0.01)
     S = np.asarray(_load_cloud(g / "milk_cartoon_all_small_clorox.pcd").points)
-    S = S[np.all((S > M.min(0) - 0.1) & (S < M.max(0) + 0.1), axis=1)]
+    lo, hi = M.min(0) - 0.1, M.max(0) + 0.1
+    S = S[np.all((lo < S) & (hi > S), axis=1)]
     S2, _ = voxel_downsample(S, 0.003)
     M2, MN2 = voxel_downsample(M, 0.003, MN)
     rng = np.random.default_rng(7)
@@ -292,7 +294,8 @@ def figure(rows: list[dict], real: list[dict], path: Path) -> None:
     milk = [r for r in real if r["name"].startswith("milk")]
     ax.scatter([r["start_mm"] for r in milk], [r["max_mm"] for r in milk], label="ours")
     ax.scatter([r["start_mm"] for r in milk], [r["p2p_max_mm"] for r in milk], label="p2p")
-    ax.set(yscale="log" if milk else "linear", xlabel="start displacement (mm)", ylabel="max vertex error (mm)",
+    ax.set(yscale="log" if milk else "linear", xlabel="start displacement (mm)",
+           ylabel="max vertex error (mm)",
            title="real: milk carton (truth = identity)")
     ax.legend()
     fig.tight_layout()

@@ -184,10 +184,12 @@ class DepthCamera:
         n = H * W
         f32 = np.float32
         x, y, z = self._x, self._y, self._z
-        if nm.lateral_sigma_px > 0:  # jitter each pixel's ray (small angle: stays unit)
+        if nm.lateral_sigma_px > 0:  # jitter each pixel's ray by N(0, sigma) pixels
+            # moves x/z and y/z by j/f; the length changes by < 0.1 %, and points stay exact
+            # because they are built from the same (jittered) ray the hit was cast along
             j = rng.standard_normal((2, n), dtype=f32) * f32(nm.lateral_sigma_px)
-            x = x + j[0] / f32(K.fx)
-            y = y + j[1] / f32(K.fy)
+            x = x + j[0] * z / f32(K.fx)
+            y = y + j[1] * z / f32(K.fy)
         T = np.asarray(T_base_camera, dtype=np.float64)
         R = T[:3, :3].astype(f32)
         rays = np.empty((n, 6), dtype=f32)

@@ -112,9 +112,12 @@ def read_frame(path: str | Path) -> np.ndarray:
 
 def _returns(pts: np.ndarray) -> np.ndarray:
     """Mask of ``(N, 3)`` points with a return: all coordinates finite, not the all-zero point."""
-    ones = np.ones(3, dtype=pts.dtype)
-    # NaN/inf in any coordinate propagates into the sum (a matrix product is the fast sum here)
-    return np.isfinite(pts @ ones) & ((np.abs(pts) @ ones) != 0)
+    x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
+    s = x + y
+    s += z  # NaN/inf in any coordinate propagates into the sum
+    mask = np.isfinite(s)
+    mask &= (z != 0) | (x != 0) | (y != 0)
+    return mask
 
 
 def _transposition_sort(z: np.ndarray) -> np.ndarray:

@@ -94,8 +94,7 @@ class AlignmentResult:
         """The model samples moved by the correction (the nominal ones if it is not finite)."""
         if not np.isfinite(self.correction).all():
             return self.model_points
-        C = self.correction
-        return self.model_points @ C[:3, :3].T + C[:3, 3]
+        return transform_points(self.correction, self.model_points)
 
     def preview_png(self, path=None) -> bytes:
         """PNG of scene and model before/after the correction (``weldcorr.preview``)."""
@@ -129,9 +128,20 @@ def scene_points(
     combined = fr.combine_frames(frames, config.frames.min_valid_frames, config.frames.voxel_m)
     pts = fr.finite_points(combined)
     if T_base_camera is not None:
-        T = np.asarray(T_base_camera, dtype=np.float64)
-        pts = pts @ T[:3, :3].T + T[:3, 3]
+        pts = transform_points(np.asarray(T_base_camera, dtype=np.float64), pts)
     return pts
+
+
+def transform_points(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Apply a 4x4 transform to (N, 3) points, column by column.
+
+    Avoids a BLAS call: on a busy 2-core machine a threaded BLAS for N x 3 @ 3 x 3 costs more
+    than it saves.
+    """
+    out = np.empty_like(pts, dtype=np.float64)
+    for i in range(3):
+        out[:, i] = pts[:, 0] * T[i, 0] + pts[:, 1] * T[i, 1] + pts[:, 2] * T[i, 2] + T[i, 3]
+    return out
 
 
 def _rejected(reason, timer, scene, model_pts, config) -> AlignmentResult:
@@ -176,7 +186,7 @@ def run_alignment(
             pts = crop_box(pts, *camera_box(*box, T_bc))
         pts = fr.finite_points(pts)
         if T_bc is not None:
-            pts = pts @ T_bc[:3, :3].T + T_bc[:3, 3]
+            pts = transform_points(T_bc, pts)
     if box is not None:  # crop early: everything after runs on the part's neighbourhood only
         with timer.stage("roi"):
             pts = crop_box(pts, *box)

@@ -151,11 +151,11 @@ def render_preview(scene_pts: np.ndarray, model_nominal_pts: np.ndarray,
             label(x0, top + ph + 2,
                   f"{names[0]} {extent[0]:.0f}..{extent[1]:.0f} mm, "
                   f"{names[1]} {extent[2]:.0f}..{extent[3]:.0f} mm", fontsize=8, color="0.3")
-    fig.figimage(canvas, xo=0, yo=0, origin="upper")
+    fig.figimage((canvas * 255).astype(np.uint8), xo=0, yo=0, origin="upper")
     legend = "scene: dark grey (light grey: table level)"
     label(10, _TEXT_Y, "\n".join([legend, *(str(s) for s in lines)]), family="monospace")
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=72)
+    fig.savefig(buf, format="png", dpi=72, pil_kwargs={"compress_level": 2})  # fast encode
     data = buf.getvalue()
     if path is not None:
         Path(path).write_bytes(data)

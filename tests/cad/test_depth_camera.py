@@ -218,3 +218,35 @@ def test_default_camera_pose_looks_at_the_work_area():
     u, v, inside = K.project((centre @ R)[None, :])
     assert inside[0] and abs(u[0] - K.cx) < 40 and abs(v[0] - K.cy) < 40
     assert K.min_range_m < np.linalg.norm(centre) < 2.0
+
+
+def test_lateral_jitter_moves_rays_not_depth():
+    K = Intrinsics.kinect_v2()
+    sigma_px = 0.5
+    frame = DepthCamera(K, NoiseModel(lateral_sigma_px=sigma_px)).render(
+        [_plane()], _camera_above(1.0), np.random.default_rng(3))
+    np.testing.assert_allclose(frame[..., 2], 1.0, atol=2e-6)  # still on the plane
+    v, u = np.mgrid[0:K.height, 0:K.width]
+    du = frame[..., 0] / frame[..., 2] * K.fx + K.cx - u  # where each ray really went (px)
+    dv = frame[..., 1] / frame[..., 2] * K.fy + K.cy - v
+    assert abs(du.std() - sigma_px) < 0.02 and abs(dv.std() - sigma_px) < 0.02
+    assert abs(np.corrcoef(du.ravel(), dv.ravel())[0, 1]) < 0.02
+
+
+def test_kinect_preset_frame_of_a_scene_is_plausible():
+    from cad.mesh import load_mesh
+    from cad.parts import sample_part_path
+    from cad.scene_objects import table_meshes
+
+    part = load_mesh(sample_part_path("tframe"))
+    K = Intrinsics.kinect_v2()
+    meshes = [*table_meshes(), part]
+    T = default_camera_pose()
+    clean = DepthCamera(K).render(meshes, T)
+    noisy = DepthCamera(K, NoiseModel.kinect_v2()).render(meshes, T, np.random.default_rng(0))
+    valid_clean = np.isfinite(clean[..., 2])
+    valid = np.isfinite(noisy[..., 2])
+    assert valid_clean.mean() > 0.8  # table and floor fill most of the view (rest: > 4.5 m)
+    assert 0.9 * valid_clean.mean() < valid.mean() < valid_clean.mean()  # some dropouts
+    err = np.abs(noisy[..., 2] - clean[..., 2])[valid & valid_clean]
+    assert 0.5e-3 < np.median(err) < 2.5e-3  # ~1-2 mm at 1-1.5 m

@@ -139,7 +139,10 @@ def test_real_kinect_milk_carton_from_displaced_pose(real_data, tmp_path):
     np.save(tmp_path / "milk_displaced.npy", milk @ D[:3, :3].T + D[:3, 3])
     part = PartModel.load(tmp_path / "milk_displaced.npy", units="m")
     frame = read_frame(folder / "milk_cartoon_all_small_clorox.pcd")
-    result = run_alignment(part, [frame], None, PipelineConfig())
+    # camera frame as base: the carpet is not horizontal here, so the plane stage finds no
+    # support; a tighter ROI keeps the dense Kinect v1 crop small
+    cfg = PipelineConfig.model_validate({"filters": {"roi": {"margin_m": 0.06}}})
+    result = run_alignment(part, [frame], None, cfg)
     assert result.accepted, result.reasons
     err = vertex_errors_mm(part, result.correction, np.linalg.inv(D))
     assert err.mean() < 0.3 and err.max() < 1.0

@@ -78,8 +78,9 @@ def run(args: argparse.Namespace) -> int:
                         "variables": {"mode": args.mode}},
             api={"tokens": [{"name": "demo-operator", "token": token, "role": "operator"}]},
             **({"default_part": args.part} if args.part else {}))
+        app = create_app(cfg)
         try:
-            url = stack.enter_context(serve_in_thread(create_app(cfg), "127.0.0.1", args.port))
+            url = stack.enter_context(serve_in_thread(app, "127.0.0.1", args.port))
         except RuntimeError as exc:
             raise InputError(f"the service did not start: {exc}") from None
         say(f"fake controller on 127.0.0.1:{fake.port}; service on {url} (data in {data_dir})")
@@ -88,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
             t0 = time.perf_counter()
             out = _check(http.post("/cycle", json={"send": True}), "the cycle")
             elapsed = time.perf_counter() - t0
-            _report(out, fake, cfg, elapsed)
+            _report(out, fake, cfg, elapsed, getattr(app.state.runtime.source, "last_C", None))
             png = http.get(out["alignment"]["preview_url"])
             if png.status_code == 200:
                 args.preview.write_bytes(png.content)
@@ -112,7 +113,22 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _report(out: dict[str, Any], fake: Any, cfg: Any, elapsed_s: float) -> None:
+def _truth(out: dict[str, Any], C_true: Any) -> None:
+    """The synthetic camera knows where it put the part: show how close the correction is."""
+    if C_true is None:
+        return
+    import numpy as np
+
+    from weldcorr.kuka import kuka_from_matrix
+
+    t = kuka_from_matrix(np.asarray(C_true))
+    C = np.asarray(out["alignment"]["result"]["correction"]["matrix"])
+    err_mm = 1000.0 * float(np.linalg.norm(C[:3, 3] - np.asarray(C_true)[:3, 3]))
+    say(f"true displacement (synthetic camera): X {t.x_mm:+.3f} Y {t.y_mm:+.3f} Z {t.z_mm:+.3f} "
+        f"mm, A {t.a_deg:+.4f} deg; translation error {err_mm:.3f} mm")
+
+
+def _report(out: dict[str, Any], fake: Any, cfg: Any, elapsed_s: float, C_true: Any) -> None:
     a = out["alignment"]
     r = a["result"]
     k, q = r["correction"]["kuka"], r["quality"]
@@ -121,6 +137,7 @@ def _report(out: dict[str, Any], fake: Any, cfg: Any, elapsed_s: float) -> None:
           f"{a['id']} of part {a['part']}: {verdict}")
     say("correction: " + "  ".join(f"{n.upper()} {k[n]:+.3f} mm" for n in "xyz") + "  "
           + "  ".join(f"{n.upper()} {k[n]:+.4f} deg" for n in "abc"))
+    _truth(out, C_true)
     t = r["timings_ms"]
     total_ms = t.get("total", sum(t.values()))
     say(f"quality: fitness {q['fitness']:.3f}, RMSE {q['rmse_mm']:.3f} mm, pipeline "

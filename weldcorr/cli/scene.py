@@ -25,16 +25,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--part", metavar="NAME", help="a sample part (bracket, tframe, pipe)")
     src.add_argument("--model", metavar="STL", help="a mesh file, base frame, nominal placement")
-    p.add_argument("--model-units", default="mm", help="unit of --model (m, mm, cm, in)")
+    p.add_argument("--model-units", default="mm", metavar="UNIT",
+                   help="unit of --model (m, mm, cm, in)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder to write (created)")
-    p.add_argument("--frames", type=int, default=5, help="number of frames (default 5)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--max-shift-mm", type=float, default=50.0,
+    p.add_argument("--frames", type=int, default=5, metavar="N",
+                   help="number of frames (default 5)")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="random seed (default 0)")
+    p.add_argument("--max-shift-mm", type=float, default=50.0, metavar="MM",
                    help="largest x/y displacement in mm (default 50)")
-    p.add_argument("--max-rot-deg", type=float, default=15.0,
+    p.add_argument("--max-rot-deg", type=float, default=15.0, metavar="DEG",
                    help="largest rotation about the vertical in deg (default 15)")
-    p.add_argument("--noise", default="kinect_v2", help="noise preset: kinect_v2 (default), clean")
-    p.add_argument("--distractors", type=int, default=2, help="objects on the table (default 2)")
+    p.add_argument("--noise", default="kinect_v2", metavar="PRESET",
+                   help="noise preset: kinect_v2 (default), clean")
+    p.add_argument("--distractors", type=int, default=2, metavar="N",
+                   help="objects on the table (default 2)")
     p.add_argument("--no-clamp", action="store_true", help="leave out the clamp on the part")
     p.add_argument("--missing-part", action="store_true", help="render the scene without the part")
     p.add_argument("--swap-part", metavar="NAME", help="render this sample part instead")

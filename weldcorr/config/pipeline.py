@@ -40,7 +40,7 @@ class RoiConfig(BaseModel):
 
     enabled: bool = True
     margin_m: float = Field(
-        default=0.06, ge=0.0, description="grow the box by this; >= the largest expected shift"
+        default=0.15, ge=0.0, description="grow the box by this; >= the largest expected shift"
     )
 
 

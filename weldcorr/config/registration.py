@@ -98,7 +98,7 @@ class RegistrationConfig(BaseModel):
     centroid_start: bool = Field(
         default=True, description="also start the coarse level with the centroids matched"
     )
-    max_model_points: int = Field(default=20_000, ge=100)
+    max_model_points: int = Field(default=3000, ge=100, description="subsample above this")
     num_threads: int = Field(default=1, ge=1)
     global_init: GlobalInitConfig = Field(default_factory=GlobalInitConfig)
 

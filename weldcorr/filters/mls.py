@@ -17,6 +17,52 @@ from scipy.spatial import cKDTree
 _RIDGE = 1e-9
 
 
+def _weighted_gram(w: np.ndarray, cols: list[np.ndarray]) -> np.ndarray:
+    """(N, m, m) matrices sum_k w[n, k] cols[i][n, k] cols[j][n, k], by elementwise products.
+
+    Faster than batched matmul or eigen-solvers on many tiny matrices.
+    """
+    m = len(cols)
+    G = np.empty((w.shape[0], m, m))
+    wc = [w * col for col in cols]
+    for i in range(m):
+        for j in range(i, m):
+            G[:, i, j] = G[:, j, i] = (wc[i] * cols[j]).sum(axis=1)
+    return G
+
+
+def smallest_eigenvectors(A: np.ndarray) -> np.ndarray:
+    """Unit eigenvectors (N, 3) of the smallest eigenvalue of symmetric 3x3 matrices (N, 3, 3).
+
+    Closed form (trigonometric eigenvalues, then the largest cross product of two rows of
+    A - lambda I); about 20x faster than ``np.linalg.eigh`` on many small matrices.
+    """
+    a00, a11, a22 = A[:, 0, 0], A[:, 1, 1], A[:, 2, 2]
+    a01, a02, a12 = A[:, 0, 1], A[:, 0, 2], A[:, 1, 2]
+    q = (a00 + a11 + a22) / 3.0
+    p1 = a01**2 + a02**2 + a12**2
+    p2 = (a00 - q) ** 2 + (a11 - q) ** 2 + (a22 - q) ** 2 + 2.0 * p1
+    p = np.sqrt(np.maximum(p2, 0.0) / 6.0)
+    safe = np.where(p > 0, p, 1.0)
+    b00, b11, b22 = (a00 - q) / safe, (a11 - q) / safe, (a22 - q) / safe
+    b01, b02, b12 = a01 / safe, a02 / safe, a12 / safe
+    det = (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02)
+           + b02 * (b01 * b12 - b11 * b02))
+    phi = np.arccos(np.clip(det / 2.0, -1.0, 1.0)) / 3.0
+    lam = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)  # the smallest eigenvalue
+    M = A - lam[:, None, None] * np.eye(3)
+    r0, r1, r2 = M[:, 0], M[:, 1], M[:, 2]
+    cands = np.stack([np.cross(r0, r1), np.cross(r0, r2), np.cross(r1, r2)], axis=1)
+    norms = np.linalg.norm(cands, axis=2)
+    best = np.argmax(norms, axis=1)
+    idx = np.arange(len(A))
+    vec = cands[idx, best]
+    length = norms[idx, best]
+    good = length > 1e-12 * np.maximum(p * p, 1e-300)
+    vec[~good] = (0.0, 0.0, 1.0)  # isotropic or degenerate: any direction
+    return vec / np.where(good, length, 1.0)[:, None]
+
+
 def _frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit tangent vectors (N, 3) orthogonal to each unit normal."""
     helper = np.zeros_like(normals)
@@ -59,33 +105,28 @@ def mls_smooth(
     count = found.sum(axis=1)
 
     wsum = np.maximum(w.sum(axis=1), 1e-300)
-    c = (w[:, None, :] @ Q)[:, 0, :] / wsum[:, None]
+    c = np.einsum("nk,nki->ni", w, Q) / wsum[:, None]
     D = Q - c[:, None, :]
-    cov = (D * w[..., None]).transpose(0, 2, 1) @ D
-    _, vecs = np.linalg.eigh(cov)
-    n = vecs[:, :, 0]
+    n = smallest_eigenvectors(_weighted_gram(w, [D[..., 0], D[..., 1], D[..., 2]]))
     u, v = _frames(n)
     o = P - np.einsum("ni,ni->n", P - c, n)[:, None] * n  # foot of the point on the plane
 
     R = Q - o[:, None, :]
-    local = R @ np.stack([u / radius_m, v / radius_m, n], axis=2)  # (N, k, 3): x, y scaled
-    x, y, z = local[..., 0], local[..., 1], local[..., 2]
+    x = np.einsum("nki,ni->nk", R, u / radius_m)  # tangent coordinates, scaled for conditioning
+    y = np.einsum("nki,ni->nk", R, v / radius_m)
+    z = np.einsum("nki,ni->nk", R, n)
     quad = (order == 2) & (count >= max(min_neighbors, 6))
-    B = np.empty((N, k, 6))
-    B[..., 0] = 1.0
-    B[..., 1] = x
-    B[..., 2] = y
     q = quad[:, None]
-    B[..., 3] = np.where(q, x * x, 0.0)  # the quadratic columns are zero for plane fits
-    B[..., 4] = np.where(q, x * y, 0.0)
-    B[..., 5] = np.where(q, y * y, 0.0)
-    Bw = (B * w[..., None]).transpose(0, 2, 1)  # (N, 6, k)
-    A = Bw @ B
+    zero = np.zeros_like(x)
+    basis = [np.ones_like(x), x, y, np.where(q, x * x, zero), np.where(q, x * y, zero),
+             np.where(q, y * y, zero)]  # the quadratic columns are zero for plane fits
+    A = _weighted_gram(w, basis)
     scale = np.maximum(np.trace(A, axis1=1, axis2=2), 1e-300)
     A += (_RIDGE * scale)[:, None, None] * np.eye(6)
     A[~quad, 3:, 3:] += np.eye(3)  # pin the unused quadratic coefficients at zero
-    rhs = Bw @ z[..., None]
-    coef = np.linalg.solve(A, rhs)[..., 0]
+    wz = w * z
+    rhs = np.stack([(wz * col).sum(axis=1) for col in basis], axis=1)
+    coef = np.linalg.solve(A, rhs[..., None])[..., 0]
 
     out = o + coef[:, 0:1] * n
     nrm = n.copy()  # the weighted plane's normal: steadier under noise than f's gradient

@@ -64,15 +64,15 @@ def _normal_equations(p, n, q, r_pl, e, kind, c, w_p2p):
     H = J.T @ Jw
     g = Jw.T @ r_pl
     if w_p2p > 0.0:
+        # d e / d(omega, v) = [-[p]x, I]; with [p]x^T [p]x = |p|^2 I - p p^T in closed form.
         wp = w_p2p * kernels.weights(kind, np.linalg.norm(e, axis=1), c)
-        S = skew(p)  # d e / d omega = -[p]x
-        sw = wp.sum()
-        sum_s = np.einsum("i,ijk->jk", wp, S)
-        H[:3, :3] += np.einsum("i,ikj,ikl->jl", wp, S, S)
-        H[:3, 3:] += -sum_s.T
-        H[3:, :3] += -sum_s
-        H[3:, 3:] += sw * np.eye(3)
-        g[:3] += np.einsum("i,ikj,ik->j", wp, -S, e)
+        pw = p * wp[:, None]
+        sum_s = skew(pw.sum(axis=0))
+        H[:3, :3] += np.eye(3) * float(np.einsum("ij,ij->", pw, p)) - pw.T @ p
+        H[:3, 3:] += sum_s
+        H[3:, :3] -= sum_s
+        H[3:, 3:] += wp.sum() * np.eye(3)
+        g[:3] += np.cross(pw, e).sum(axis=0)
         g[3:] += (wp[:, None] * e).sum(axis=0)
     return H, g, int(np.count_nonzero(w))
 

@@ -49,7 +49,7 @@ def unoccluded_mask(pts: np.ndarray, viewpoint: np.ndarray, resolution_rad: floa
 
 
 def visible_mask(pts: np.ndarray, normals: np.ndarray, viewpoint: np.ndarray,
-                 resolution_rad: float = 0.003, margin_m: float = 0.02) -> np.ndarray:
+                 resolution_rad: float = 0.006, margin_m: float = 0.03) -> np.ndarray:
     """Points facing ``viewpoint`` and not hidden behind others (both in the same frame)."""
     mask = facing_mask(pts, normals, viewpoint)
     if np.count_nonzero(mask) > 10:

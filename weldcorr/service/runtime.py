@@ -76,11 +76,12 @@ class CellRuntime:
             raise BusyError(
                 f"the cell is busy: {running} running for {time.time() - since:.1f} s; one "
                 "alignment runs at a time, retry when it has finished")
-        self._busy.append((what, time.time()))
+        entry = (what, time.time())
+        self._busy.append(entry)
         try:
             yield
         finally:
-            self._busy.pop(0)
+            self._busy.remove(entry)
 
     async def _run(self, fn: Callable[..., T], *args: Any) -> T:
         return await asyncio.get_running_loop().run_in_executor(self._worker, fn, *args)
@@ -235,7 +236,7 @@ class CellRuntime:
         age = time.time() - cap["created_at"]
         limit = self.cfg.api.max_capture_age_s
         if age > limit:
-            raise ConflictError(f"alignment {aid} is from capture {cap['id']} taken {age:.0f} s "
+            raise ConflictError(f"alignment {aid} is from capture {cap['id']} taken {age:.1f} s "
                                 f"ago, older than the {limit:g} s limit; capture and align again")
         if not self.store.claim_send(aid):
             raise ConflictError(f"alignment {aid} was sent or is being sent by another request")

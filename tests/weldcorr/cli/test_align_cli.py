@@ -39,7 +39,12 @@ def test_real_cli_subprocess_json_on_scene_folder(scene_dir):
     assert data["accepted"] is True
     truth = np.array(json.loads((scene_dir / "ground_truth.json").read_text())["matrix"])
     est = np.array(data["correction"]["matrix"])
-    assert np.abs(est[:3, 3] - truth[:3, 3]).max() < 0.002
+    from cad.mesh import load_mesh
+
+    V = np.asarray(load_mesh(scene_dir / "model.stl").vertices)
+    err_mm = np.linalg.norm((V @ est[:3, :3].T + est[:3, 3])
+                            - (V @ truth[:3, :3].T + truth[:3, 3]), axis=1) * 1e3
+    assert err_mm.mean() < 1.0 and err_mm.max() < 2.0
     assert "Traceback" not in proc.stderr
 
 

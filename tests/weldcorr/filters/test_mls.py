@@ -71,3 +71,18 @@ def test_isolated_points_are_left_alone():
 def test_order_is_checked():
     with pytest.raises(ValueError):
         mls_smooth(np.zeros((5, 3)), order=3)
+
+
+def test_closed_form_normals_match_eigh():
+    from weldcorr.filters.mls import smallest_eigenvectors
+
+    rng = np.random.default_rng(4)
+    X = rng.normal(size=(2000, 12, 3)) * [1.0, 2.0, 0.1]
+    A = np.einsum("nki,nkj->nij", X, X)
+    _, vecs = np.linalg.eigh(A)
+    got = smallest_eigenvectors(A)
+    cos = np.abs(np.einsum("ni,ni->n", got, vecs[:, :, 0]))
+    assert cos.min() > 1 - 1e-9
+    flat = np.zeros((3, 3, 3))
+    flat[:, 0, 0] = flat[:, 1, 1] = 1.0  # a perfect plane: normal along z
+    np.testing.assert_allclose(np.abs(smallest_eigenvectors(flat)[:, 2]), 1.0)

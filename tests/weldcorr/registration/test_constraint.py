@@ -46,4 +46,5 @@ def test_too_few_inliers_give_unknown_constraint(part):
 def test_direction_names():
     assert name_direction(np.array([0, 0, 0, 0, 1.0, 0])) == "translation along y"
     assert name_direction(np.array([0, 0, -1.0, 0, 0, 0.1])) == "rotation about z"
-    assert name_direction(np.array([0, 0, 0, 1.0, 1.0, 0])) == "translation along (+0.71, +0.71, +0.00)"
+    diagonal = "translation along (+0.71, +0.71, +0.00)"
+    assert name_direction(np.array([0, 0, 0, 1.0, 1.0, 0])) == diagonal

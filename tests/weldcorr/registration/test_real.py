@@ -39,7 +39,8 @@ def test_milk_carton_is_found_at_identity_from_displaced_starts(real_data):
     model.orient_normals_towards_camera_location(np.zeros(3))
     M, MN = np.asarray(model.points), np.asarray(model.normals)
     S = np.asarray(_cloud(folder / "milk_cartoon_all_small_clorox.pcd").points)
-    S = S[np.all((S > M.min(0) - 0.1) & (S < M.max(0) + 0.1), axis=1)]
+    lo, hi = M.min(0) - 0.1, M.max(0) + 0.1
+    S = S[np.all((lo < S) & (hi > S), axis=1)]
     S, _ = voxel_downsample(S, 0.003)
     P, N = voxel_downsample(M, 0.003, MN)
     centre = M.mean(axis=0)

@@ -73,7 +73,7 @@ def test_demo_runs_a_full_cycle(tmp_path):
     assert res.returncode == 0, res.stdout + res.stderr
     out = res.stdout
     assert "accepted" in out and "sent as CORR_SEQ = 1" in out
-    assert "CORR_VALID   TRUE" in out
+    assert "CORR_VALID   TRUE" in out and "true displacement (synthetic camera)" in out
     assert preview.read_bytes().startswith(b"\x89PNG")
     assert (tmp_path / "data" / "weldcorr.db").is_file()
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.weldcorr.service.conftest import OPERATOR
+from tests.weldcorr.service.conftest import OPERATOR, VIEWER
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -146,3 +146,11 @@ def test_operator_page_cycle_accept_send(service, fake_controller, browser, tmp_
                  " === 'sent'")
     shot = cdp.page("Page.captureScreenshot", format="png")["data"]
     (tmp_path / "operator-page.png").write_bytes(base64.b64decode(shot))
+
+    # A viewer sees the same page but cannot run or send.
+    cdp.js(f"document.getElementById('token').value = {json.dumps(VIEWER)};"
+           "document.getElementById('save-token').click(); true")
+    cdp.wait_for("document.getElementById('who').textContent.includes('victor (viewer)')")
+    assert cdp.js("document.getElementById('cycle').disabled") is True
+    assert cdp.js("document.getElementById('accept').disabled") is True
+    assert cdp.js("document.querySelectorAll('#history-body tr').length") == 1

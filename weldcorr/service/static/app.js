@@ -3,7 +3,7 @@
 (function () {
   const $ = (id) => document.getElementById(id);
   const state = { token: localStorage.getItem("weldcorr-token") || "", latest: null,
-                  accepted: false, busy: false };
+                  accepted: false, busy: false, role: "" };
 
   function say(text, isError) {
     $("message").textContent = text || "";
@@ -45,7 +45,7 @@
     $("total-ms").textContent = fmt(t.total !== undefined ? t.total :
       Object.values(t).reduce((s, v) => s + v, 0), 0);
     $("age").textContent = fmt(Date.now() / 1000 - a.created_at, 0);
-    $("accept").disabled = !(a.accepted && a.send_state !== "sent");
+    $("accept").disabled = !(a.accepted && a.send_state !== "sent" && state.role === "operator");
     $("send").disabled = true;
     loadPreview(a);
   }
@@ -106,6 +106,7 @@
         o.textContent = p; sel.appendChild(o); }
       sel.value = s.default_part;
     }
+    state.role = s.role;
     const canOperate = s.role === "operator";
     $("cycle").disabled = !canOperate;
     return s;
