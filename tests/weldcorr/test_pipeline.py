@@ -146,3 +146,16 @@ def test_real_kinect_milk_carton_from_displaced_pose(real_data, tmp_path):
     assert result.accepted, result.reasons
     err = vertex_errors_mm(part, result.correction, np.linalg.inv(D))
     assert err.mean() < 0.3 and err.max() < 1.0
+
+
+def test_ply_point_cloud_and_ply_mesh_models(tmp_path, real_data):
+    pts = np.random.default_rng(0).uniform(0, 100, (500, 3))  # mm
+    o3d.io.write_point_cloud(str(tmp_path / "scan.ply"),
+                             o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)))
+    scan = PartModel.load(tmp_path / "scan.ply", units="mm")
+    assert scan.mesh is None and scan.cloud.shape == (500, 3)
+    np.testing.assert_allclose(scan.bounds()[1], pts.max(axis=0) / 1000, rtol=1e-6)
+    pn = scan.samples(PipelineConfig().model, None)
+    assert pn[0].shape == pn[1].shape and np.allclose(np.linalg.norm(pn[1], axis=1), 1)
+    mesh = PartModel.load(real_data / "opencv_surface_matching" / "parasaurolophus_6700.ply")
+    assert mesh.mesh is not None and len(mesh.mesh.faces) == 9140
