@@ -147,8 +147,9 @@ def align(
     the FPFH + RANSAC global search runs when ``config.global_init.mode`` is 'always', or is
     'fallback' and ``accept(result)`` is false (without ``accept``: fitness below
     ``FALLBACK_MIN_FITNESS``). The better result is returned. ``viewpoint`` (the camera centre,
-    base frame) orients scene normals for the global search, and model points facing away from
-    it at the found pose are left out of fitness and RMSE.
+    base frame; recommended) orients scene normals for the global search, keeps model points
+    facing away from the camera out of the fit, drops samples hidden at the found pose before a
+    final refinement, and leaves unmeasurable points out of fitness and RMSE.
     Raises ``InputError`` for malformed input.
     """
     cfg = config or RegistrationConfig()
@@ -186,7 +187,7 @@ def align(
         t4 = time.perf_counter()
         fit, Pv, Nv = _refine_visible(_local(P, N, Q, cfg, T_g, viewpoint), P, N, Q, cfg,
                                       viewpoint)
-        timings = dict(best.timings_ms, global_ms=(t3 - t2) * 1e3,
+        timings = dict(best.timings_ms, **{"global": (t3 - t2) * 1e3},
                        refine=(time.perf_counter() - t4) * 1e3)
         cand = _finish(fit, Pv, Nv, tree, cfg, f"global+{cfg.backend}", True, timings,
                        viewpoint)
