@@ -1,6 +1,11 @@
 # The cell service and a fake KUKAVARPROXY controller. The configuration is mounted from the host
 # (./examples/cell.toml by default; set WELDCORR_CELL_CONFIG to use another file).
 # On a real cell drop the fake-controller service and point WELDCORR_CONTROLLER__HOST at the KRC.
+# API tokens: export WELDCORR_API__TOKENS on the host before `docker-compose up` (JSON list, e.g.
+#   export WELDCORR_API__TOKENS='[{"name": "op", "token": "<secret>", "role": "operator"}]'
+# with secrets from `python3 -c 'import secrets; print(secrets.token_urlsafe(24))'`); placeholder
+# or short tokens are refused. Unset, the service makes one operator token in /data/api-token:
+#   docker-compose exec weldcorr cat /data/api-token
 version: "3.8"
 
 services:
@@ -29,6 +34,7 @@ services:
       WELDCORR_CONTROLLER__HOST: fake-controller
       WELDCORR_CONTROLLER__PORT: "7000"
       WELDCORR_DATA_DIR: /data
+      WELDCORR_API__TOKENS:      # passed through from the host's environment when set
     volumes:
       - ${WELDCORR_CELL_CONFIG:-./examples/cell.toml}:/etc/weldcorr/cell.toml:ro
       - weldcorr-data:/data

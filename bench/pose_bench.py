@@ -90,7 +90,31 @@ def pipeline_config(set_name: str):
     return cfg
 
 
-def run_simulated(spec: dict, scenes_dir: Path) -> dict:
+def _with_resample(part, scene, cfg):
+    """Make ``run_alignment`` pass ``align`` an exact ``resample`` hook (see docs/registration.md):
+    model samples visible from ``inv(C) @ T_base_camera``. Returns a function that undoes it."""
+    import weldcorr.registration as registration
+    from weldcorr.part_model import intrinsics_for
+
+    intrinsics = intrinsics_for(cfg.model.camera, scene.frames[0])
+    original = registration.align
+
+    def resample(C):
+        return part.samples(cfg.model, np.linalg.inv(C) @ scene.T_base_camera, intrinsics)
+
+    def align(*args, **kwargs):
+        kwargs.setdefault("resample", resample)
+        return original(*args, **kwargs)
+
+    registration.align = align
+
+    def undo():
+        registration.align = original
+
+    return undo
+
+
+def run_simulated(spec: dict, scenes_dir: Path, resample: bool = False) -> dict:
     from cad.mesh import load_mesh
     from cad.scene import load_scene, write_scene
     from weldcorr.part_model import PartModel
@@ -105,11 +129,13 @@ def run_simulated(spec: dict, scenes_dir: Path) -> dict:
     part = PartModel.load(scene.model_path, units="mm")
     V = np.asarray(load_mesh(scene.model_path, "mm").vertices)
     cfg = pipeline_config(spec["set"])
+    undo = _with_resample(part, scene, cfg) if resample else (lambda: None)
     run_alignment(part, scene.frames, scene.T_base_camera, cfg)  # warm the model-sample cache
     t0, c0 = time.perf_counter(), time.process_time()
     res = run_alignment(part, scene.frames, scene.T_base_camera, cfg)
     total_ms = (time.perf_counter() - t0) * 1e3
     cpu_ms = (time.process_time() - c0) * 1e3  # CPU time: less sensitive to a busy machine
+    undo()
     err = vertex_errors_mm(V, scene.C_true, res.correction)
     base_err = np.full(len(V), np.inf)
     if len(res.scene_points) >= 10:
@@ -309,6 +335,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results")
     ap.add_argument("--sets", default="local,global,weak,adversarial,real")
+    ap.add_argument("--resample", action="store_true",
+                    help="give align the exact visible-sample hook (what the pipeline should do)")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     scenes_dir = args.out / f"scenes_seed{args.seed}"
@@ -317,7 +345,7 @@ def main(argv: list[str] | None = None) -> int:
     for spec in scene_specs(args.quick, args.seed):
         if spec["set"] not in sets:
             continue
-        r = run_simulated(spec, scenes_dir)
+        r = run_simulated(spec, scenes_dir, args.resample)
         rows.append(r)
         flag = "ACC" if r["accepted"] else "rej"
         print(f"{r['name']:<28} {flag} mean {r['mean_mm']:7.3f} max {r['max_mm']:7.3f} mm "
@@ -331,8 +359,8 @@ def main(argv: list[str] | None = None) -> int:
     summary = summarize(rows)
     print(json.dumps(summary, indent=1))
     (args.out / "pose_bench.json").write_text(json.dumps(
-        {"quick": args.quick, "seed": args.seed, "summary": summary, "scenes": rows,
-         "real": real}, indent=1, default=float))
+        {"quick": args.quick, "seed": args.seed, "resample": args.resample, "summary": summary,
+         "scenes": rows, "real": real}, indent=1, default=float))
     figure(rows, real, args.out / "pose_bench.png")
     print(f"wrote {args.out / 'pose_bench.json'} and pose_bench.png")
     return 0

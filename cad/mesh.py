@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from cad.errors import MeshError
+from cad.errors import MeshError, PointCloudError
 
 log = logging.getLogger(__name__)
 
@@ -70,7 +70,9 @@ def as_pose(T: np.ndarray | Sequence[float], what: str = "pose") -> np.ndarray:
 
 
 def _read(path: Path) -> trimesh.Trimesh:
-    """Read the file into an unprocessed Trimesh or raise MeshError."""
+    """Read the file into an unprocessed Trimesh or raise MeshError (PointCloudError for points)."""
+    if path.is_dir():
+        raise MeshError(f"{path}: is a folder, not a mesh file")
     if not path.is_file():
         raise MeshError(f"{path}: no such file")
     if path.suffix.lower() not in MESH_SUFFIXES:
@@ -78,13 +80,27 @@ def _read(path: Path) -> trimesh.Trimesh:
     if path.stat().st_size == 0:
         raise MeshError(f"{path}: empty file")
     try:
-        loaded = trimesh.load(path, force="mesh", process=False)
+        # Without force="mesh" first: forcing turns a vertex-only PLY into an empty mesh, so a
+        # scan could not be told from an empty file.
+        loaded = trimesh.load(path, process=False)
+        if isinstance(loaded, trimesh.Scene):
+            kinds = [type(g) for g in loaded.geometry.values()]
+            if kinds and trimesh.Trimesh not in kinds and trimesh.PointCloud in kinds:
+                raise PointCloudError(path)
+            loaded = trimesh.load(path, force="mesh", process=False)
+    except MeshError:
+        raise
     except Exception as exc:  # trimesh raises many kinds for garbage input
         raise MeshError(f"{path}: not a readable mesh ({type(exc).__name__}: {exc})") from exc
     if isinstance(loaded, trimesh.PointCloud):
-        raise MeshError(f"{path}: a point cloud, not a mesh (no faces)")
+        if len(loaded.vertices) == 0:
+            raise MeshError(f"{path}: empty mesh (no vertices, no faces)")
+        raise PointCloudError(path)
     if not isinstance(loaded, trimesh.Trimesh):
         raise MeshError(f"{path}: not a mesh (got {type(loaded).__name__})")
+    if len(loaded.faces) == 0 and len(loaded.vertices) > 0:
+        raise PointCloudError(path, f"{len(loaded.vertices)} vertices and no faces: a point "
+                              "cloud, not a mesh")
     return loaded
 
 
@@ -104,7 +120,8 @@ def load_mesh(path: str | Path, units: str = "mm",
     vertices = np.asarray(raw.vertices, dtype=np.float64)
     faces = np.asarray(raw.faces, dtype=np.int64)
     if len(vertices) == 0 or len(faces) == 0:
-        raise MeshError(f"{path}: empty mesh ({len(vertices)} vertices, {len(faces)} faces)")
+        raise MeshError(f"{path}: empty mesh ({len(vertices)} vertices, {len(faces)} faces): "
+                        f"nothing a {path.suffix.lower()} reader recognises as a surface")
     if not np.all(np.isfinite(vertices)):
         bad = int(np.count_nonzero(~np.isfinite(vertices).all(axis=1)))
         raise MeshError(f"{path}: {bad} vertices are NaN or infinite")

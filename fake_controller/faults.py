@@ -24,6 +24,7 @@ class FaultPlan:
     - ``garbage_on``: a read or write of these names gets bytes that are not a reply.
     - ``truncate_on``: ... gets only the first half of its reply.
     - ``wrong_id_on``: ... gets a reply carrying another id.
+    - ``wrong_mode_on``: ... gets a reply with the other mode (a read answered as a write).
     - ``fail_on``: ... gets the failure tail (writes are not applied).
     - ``fail_writes_on``: only writes of these names fail (reads work).
     - ``ignore_writes_on``: writes of these names answer success but are not applied (as when a
@@ -41,6 +42,7 @@ class FaultPlan:
     garbage_on: frozenset[str] = field(default_factory=frozenset)
     truncate_on: frozenset[str] = field(default_factory=frozenset)
     wrong_id_on: frozenset[str] = field(default_factory=frozenset)
+    wrong_mode_on: frozenset[str] = field(default_factory=frozenset)
     fail_on: frozenset[str] = field(default_factory=frozenset)
     fail_writes_on: frozenset[str] = field(default_factory=frozenset)
     ignore_writes_on: frozenset[str] = field(default_factory=frozenset)

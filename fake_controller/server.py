@@ -25,19 +25,16 @@ from typing import Any, NamedTuple, Self
 from fake_controller.faults import GARBAGE, FaultPlan
 from fake_controller.store import VariableStore
 from kvp_client.protocol import (
-    TAIL_FAILURE,
-    TAIL_SUCCESS,
     MalformedRequest,
     ReadRequest,
     RequestDecoder,
     UnknownModeRequest,
     WriteRequest,
+    encode_reply,
     unknown_mode_reply,
 )
 
 logger = logging.getLogger(__name__)
-
-_SUCCESS_EMPTY_LEN = 6
 
 
 class WriteRecord(NamedTuple):
@@ -48,18 +45,6 @@ class WriteRecord(NamedTuple):
     name: str
     value: str
     ok: bool
-
-
-def _reply(rid: int, mode: int, value: bytes, ok: bool) -> bytes:
-    n = len(value)
-    return (
-        rid.to_bytes(2, "big")
-        + (n + 6).to_bytes(2, "big")
-        + bytes((mode,))
-        + n.to_bytes(2, "big")
-        + value
-        + (TAIL_SUCCESS if ok else TAIL_FAILURE)
-    )
 
 
 class FakeController:
@@ -255,14 +240,16 @@ class _ServerConnection(asyncio.Protocol):
                     self.close(f"fault: drop at message {self.count} ({req.name})")
                     return
             value, ok = srv.answer(req, self.peer)
-            reply = _reply(rid, int(req.mode), value, ok)
+            reply = encode_reply(rid, int(req.mode), value, ok)
             if plan.active:
                 if name in plan.garbage_on:
                     reply = GARBAGE
                 elif name in plan.truncate_on:
                     reply = reply[: len(reply) // 2]
                 elif name in plan.wrong_id_on:
-                    reply = _reply((rid + 1) % 65536, int(req.mode), value, ok)
+                    reply = encode_reply((rid + 1) % 65536, int(req.mode), value, ok)
+                elif name in plan.wrong_mode_on:
+                    reply = encode_reply(rid, 1 - int(req.mode), value, ok)
                 if plan.stall_after is not None and self.count >= plan.stall_after:
                     self._emit(out, plan)
                     out = []

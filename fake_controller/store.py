@@ -13,6 +13,8 @@ Names are case-insensitive. A few system variables are seeded: ``$OV_PRO`` (INT,
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import re
 import struct
 from dataclasses import dataclass
@@ -89,11 +91,12 @@ def _print(type_name: str, value: Any) -> str:
     return f"#{value}"  # ENUM
 
 
+@functools.cache
 def _struct_fields(type_name: str) -> dict[str, bool]:
-    """Component name -> is INT, for a structure type."""
-    cls = kv.STRUCT_TYPES[type_name]
+    """Component name -> is INT, for a structure type (shared: do not modify)."""
     return {
-        f.upper(): t.startswith("int") for f, t in cls.__annotations__.items() if f != "KRL_TYPE"
+        f.name.upper(): str(f.type).startswith("int")
+        for f in dataclasses.fields(kv.STRUCT_TYPES[type_name])
     }
 
 
@@ -251,9 +254,7 @@ class VariableStore:
         """Set a value directly from Python (tests); KRL text is type-checked like a write."""
         base, comp = _split(name)
         var = self._vars[base]
-        text = value if isinstance(value, str) and var.type != "CHAR" else None
-        if text is None:
-            text = kv.format_string(value) if var.type == "CHAR" and not comp else _py_text(value)
+        text = value if isinstance(value, str) and var.type != "CHAR" else kv.format_value(value)
         if not self._assign(var, comp, text):
             raise ValueError(f"cannot set {name} = {value!r}")
 
@@ -286,18 +287,6 @@ class VariableStore:
     def snapshot(self) -> dict[str, str]:
         """Every variable's text, by name."""
         return {k: v.text() for k, v in sorted(self._vars.items())}
-
-
-def _py_text(value: Any) -> str:
-    if isinstance(value, bool):
-        return kv.format_bool(value)
-    if isinstance(value, int):
-        return kv.format_int(value)
-    if isinstance(value, float):
-        return kv.format_real(value)
-    if isinstance(value, kv.KrlEnum):
-        return value.to_krl()
-    return value.to_krl()
 
 
 def _split(name: str) -> tuple[str, str]:

@@ -10,15 +10,13 @@ from __future__ import annotations
 import asyncio
 import collections
 import logging
-from collections.abc import Callable
 from dataclasses import dataclass
 
 from kvp_client.errors import ClientLimitReached, ConnectionLost, KvpError, RemoteProtocolError
-from kvp_client.protocol import Reply, ReplyDecoder, Request
+from kvp_client.options import Trace
+from kvp_client.protocol import MAX_REQUEST_BYTES, Reply, ReplyDecoder, Request
 
 logger = logging.getLogger("kvp_client.client")
-
-Trace = Callable[[str, bytes], None]
 
 #: EOF this soon after connecting, before any reply, is the server's client limit.
 LIMIT_EOF_S = 2.0
@@ -34,7 +32,12 @@ class Pending:
 class Connection(asyncio.Protocol):
     """Protocol instance for one connection; created by ``loop.create_connection``."""
 
-    def __init__(self, address: str, trace: Trace | None = None) -> None:
+    def __init__(
+        self,
+        address: str,
+        trace: Trace | None = None,
+        max_in_flight_bytes: int = MAX_REQUEST_BYTES,
+    ) -> None:
         self.address = address
         self.trace = trace
         self.decoder = ReplyDecoder()
@@ -43,9 +46,10 @@ class Connection(asyncio.Protocol):
         self.closed = False
         self.error: KvpError | None = None
         self.replies_seen = 0
+        self.answered = 0  # replies handed to their callers
         self.in_flight_bytes = 0
         self.window: collections.deque[tuple[int, asyncio.Future[None]]] = collections.deque()
-        self.max_in_flight_bytes = 0
+        self.max_in_flight_bytes = max_in_flight_bytes  # the pipelining window
         self.last_io = 0.0
         self.connected_at = 0.0
         self.echoes_ids = False  # learnt from the PING probe (v9 answers PONG)
@@ -77,6 +81,7 @@ class Connection(asyncio.Protocol):
                 )
                 return
             if reply.mode != entry.request.mode:
+                self.pending[reply.id] = entry  # so that fail() gives its caller the error too
                 self.fail(
                     RemoteProtocolError(
                         f"reply id {reply.id} has mode {reply.mode}, request had mode "
@@ -86,6 +91,7 @@ class Connection(asyncio.Protocol):
                 return
             self._release(entry.size)
             if not entry.future.done():
+                self.answered += 1
                 entry.future.set_result(reply)
 
     def eof_received(self) -> bool:

@@ -21,7 +21,7 @@ import enum
 import re
 import struct
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, TypeVar
 
 from kvp_client.errors import LocalProtocolError, RemoteProtocolError
 
@@ -69,6 +69,18 @@ def _check_id(request_id: int) -> None:
         raise LocalProtocolError(f"request id {request_id!r} is not in 0..65535")
 
 
+_T = TypeVar("_T")
+
+
+def _parsed(cls: type[_T], **fields: object) -> _T:
+    """An instance of a frozen message class built from bytes that already passed the decoder's
+    checks, without running ``__post_init__`` again (h11's ``_parsed``)."""
+    obj = object.__new__(cls)
+    for key, value in fields.items():
+        object.__setattr__(obj, key, value)
+    return obj
+
+
 @dataclass(frozen=True, slots=True)
 class ReadRequest:
     """Read the text of variable ``name``."""
@@ -85,14 +97,6 @@ class ReadRequest:
                 f"read of {self.name[:40]!r}...: request of {size} bytes exceeds the server's "
                 f"{MAX_REQUEST_BYTES}-byte read"
             )
-
-    @classmethod
-    def _parsed(cls, request_id: int, name: str) -> ReadRequest:
-        """Built by the decoder from bytes that already passed its checks (h11's _parsed)."""
-        obj = object.__new__(cls)
-        object.__setattr__(obj, "id", request_id)
-        object.__setattr__(obj, "name", name)
-        return obj
 
     def encode(self) -> bytes:
         name = self.name.encode("ascii")
@@ -117,15 +121,6 @@ class WriteRequest:
                 f"write to {self.name!r}: request of {size} bytes exceeds the server's "
                 f"{MAX_REQUEST_BYTES}-byte read (never truncated)"
             )
-
-    @classmethod
-    def _parsed(cls, request_id: int, name: str, value: str) -> WriteRequest:
-        """Built by the decoder from bytes that already passed its checks (h11's _parsed)."""
-        obj = object.__new__(cls)
-        object.__setattr__(obj, "id", request_id)
-        object.__setattr__(obj, "name", name)
-        object.__setattr__(obj, "value", value)
-        return obj
 
     def encode(self) -> bytes:
         name = self.name.encode("ascii")
@@ -167,13 +162,6 @@ class Reply:
             raise LocalProtocolError("reply value too long for a 16-bit length")
 
     @classmethod
-    def _parsed(cls, rid: int, mode: int, value: str, ok: bool, tail: bytes) -> Reply:
-        obj = object.__new__(cls)
-        for k, v in (("id", rid), ("mode", mode), ("value", value), ("ok", ok), ("tail", tail)):
-            object.__setattr__(obj, k, v)
-        return obj
-
-    @classmethod
     def success(cls, request_id: int, mode: int, value: str) -> Reply:
         return cls(request_id, mode, value, True, TAIL_SUCCESS)
 
@@ -182,8 +170,19 @@ class Reply:
         return cls(request_id, mode, value, False, TAIL_FAILURE)
 
     def encode(self) -> bytes:
-        value = self.value.encode("latin-1")
-        return _HEAD.pack(self.id, len(value) + 6, self.mode, len(value)) + value + self.tail
+        return encode_reply(self.id, self.mode, self.value.encode("latin-1"), tail=self.tail)
+
+
+def encode_reply(
+    request_id: int, mode: int, value: bytes, ok: bool = True, *, tail: bytes | None = None
+) -> bytes:
+    """Bytes of a reply (server side): ``len`` = value_len + 6, tail by ``ok`` unless given.
+
+    No checks, for speed and for fault injection; :class:`Reply` validates its fields.
+    """
+    if tail is None:
+        tail = TAIL_SUCCESS if ok else TAIL_FAILURE
+    return _HEAD.pack(request_id, len(value) + 6, mode, len(value)) + value + tail
 
 
 def encode_read(request_id: int, name: str) -> bytes:
@@ -240,7 +239,9 @@ class ReplyDecoder:
                     break
                 tail = bytes(buf[end - 3 : end])
                 value = buf[pos + 7 : end - 3].decode("latin-1")
-                replies.append(Reply._parsed(rid, mode, value, tail[2] == 1, tail))
+                replies.append(
+                    _parsed(Reply, id=rid, mode=mode, value=value, ok=tail[2] == 1, tail=tail)
+                )
                 pos = end
             if n - pos >= 4 and _U16.unpack_from(buf, pos + 2)[0] < 6:
                 length = _U16.unpack_from(buf, pos + 2)[0]
@@ -327,12 +328,12 @@ def _parse_body(rid: int, mode: int, body: bytes) -> Request | UnknownModeReques
         if mode == Mode.READ:
             if rest:
                 raise RemoteProtocolError(f"request id {rid}: {len(rest)} extra bytes after a read")
-            return ReadRequest._parsed(rid, name)
+            return _parsed(ReadRequest, id=rid, name=name)
         if len(rest) < 2:
             raise RemoteProtocolError(f"request id {rid}: write without a value length")
         (value_len,) = _U16.unpack_from(rest, 0)
         if len(rest) != 2 + value_len:
             raise RemoteProtocolError(f"request id {rid}: value length {value_len} does not fit")
-        return WriteRequest._parsed(rid, name, rest[2:].decode("ascii"))
+        return _parsed(WriteRequest, id=rid, name=name, value=rest[2:].decode("ascii"))
     except (UnicodeDecodeError, LocalProtocolError) as exc:
         raise RemoteProtocolError(f"request id {rid}: {exc}") from exc

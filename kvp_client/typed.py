@@ -5,22 +5,11 @@ from __future__ import annotations
 from typing import TypeVar
 
 from kvp_client import values as kv
+from kvp_client.values import KrlValue, format_value
+
+__all__ = ["KrlValue", "TypedCalls", "format_value"]
 
 S = TypeVar("S", kv.Frame, kv.Pos, kv.E6Pos, kv.E6Axis)
-KrlValue = bool | int | float | str | kv.KrlEnum | kv.Frame | kv.Pos | kv.E6Pos | kv.E6Axis
-
-
-def format_value(value: KrlValue) -> str:
-    """KRL text for a Python value: bool, int, float, str (quoted), KrlEnum or a structure."""
-    if isinstance(value, bool):
-        return kv.format_bool(value)
-    if isinstance(value, int):
-        return kv.format_int(value)
-    if isinstance(value, float):
-        return kv.format_real(value)
-    if isinstance(value, str):
-        return kv.format_string(value)
-    return value.to_krl()
 
 
 class TypedCalls:

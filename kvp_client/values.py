@@ -64,7 +64,10 @@ def parse_real(text: str) -> float:
     t = text.strip()
     if not _REAL_RE.fullmatch(t):
         raise ValueFormatError(f"not a KRL REAL: {text!r}")
-    return float(t)
+    value = float(t)
+    if not math.isfinite(value):  # "1E999": KRL has no Inf
+        raise ValueFormatError(f"KRL REAL {text!r} is out of range")
+    return value
 
 
 def format_bool(value: bool) -> str:
@@ -203,11 +206,12 @@ class _Struct:
                 raise ValueFormatError(f"{self.KRL_TYPE}.{f.name.upper()} = {v} is not finite")
 
 
+# The structures share their component groups through dataclass inheritance (fields() keeps the
+# order: bases first), so each group is declared once.
 @dataclass(frozen=True, slots=True)
-class Frame(_Struct):
-    """KRL FRAME: x, y, z in mm; a, b, c in degrees (A about Z, B about Y, C about X)."""
+class _Cartesian(_Struct):
+    """X, Y, Z in mm; A, B, C in degrees (A about Z, B about Y, C about X)."""
 
-    KRL_TYPE: ClassVar[str] = "FRAME"
     x: float = 0.0
     y: float = 0.0
     z: float = 0.0
@@ -217,52 +221,29 @@ class Frame(_Struct):
 
 
 @dataclass(frozen=True, slots=True)
-class Pos(_Struct):
-    """KRL POS: a FRAME plus the status S and turn T (optional)."""
+class _Configured(_Cartesian):
+    """Cartesian plus the status S and turn T (optional)."""
 
-    KRL_TYPE: ClassVar[str] = "POS"
-    x: float = 0.0
-    y: float = 0.0
-    z: float = 0.0
-    a: float = 0.0
-    b: float = 0.0
-    c: float = 0.0
     s: int | None = None
     t: int | None = None
 
 
 @dataclass(frozen=True, slots=True)
-class E6Pos(_Struct):
-    """KRL E6POS: POS plus external axes E1..E6 (mm or degrees; optional)."""
+class _RobotAxes(_Struct):
+    """Robot axes A1..A6 in degrees (or mm for linear axes)."""
 
-    KRL_TYPE: ClassVar[str] = "E6POS"
-    x: float = 0.0
-    y: float = 0.0
-    z: float = 0.0
-    a: float = 0.0
-    b: float = 0.0
-    c: float = 0.0
-    s: int | None = None
-    t: int | None = None
-    e1: float | None = None
-    e2: float | None = None
-    e3: float | None = None
-    e4: float | None = None
-    e5: float | None = None
-    e6: float | None = None
-
-
-@dataclass(frozen=True, slots=True)
-class E6Axis(_Struct):
-    """KRL E6AXIS: robot axes A1..A6 and external axes E1..E6 (degrees or mm; E optional)."""
-
-    KRL_TYPE: ClassVar[str] = "E6AXIS"
     a1: float = 0.0
     a2: float = 0.0
     a3: float = 0.0
     a4: float = 0.0
     a5: float = 0.0
     a6: float = 0.0
+
+
+@dataclass(frozen=True)
+class _ExternalAxes:
+    """External axes E1..E6 (mm or degrees; optional). Mixed in first, so they come last."""
+
     e1: float | None = None
     e2: float | None = None
     e3: float | None = None
@@ -271,4 +252,47 @@ class E6Axis(_Struct):
     e6: float | None = None
 
 
+@dataclass(frozen=True, slots=True)
+class Frame(_Cartesian):
+    """KRL FRAME: x, y, z in mm; a, b, c in degrees (A about Z, B about Y, C about X)."""
+
+    KRL_TYPE: ClassVar[str] = "FRAME"
+
+
+@dataclass(frozen=True, slots=True)
+class Pos(_Configured):
+    """KRL POS: a FRAME plus the status S and turn T (optional)."""
+
+    KRL_TYPE: ClassVar[str] = "POS"
+
+
+@dataclass(frozen=True, slots=True)
+class E6Pos(_ExternalAxes, _Configured):
+    """KRL E6POS: POS plus external axes E1..E6 (mm or degrees; optional)."""
+
+    KRL_TYPE: ClassVar[str] = "E6POS"
+
+
+@dataclass(frozen=True, slots=True)
+class E6Axis(_ExternalAxes, _RobotAxes):
+    """KRL E6AXIS: robot axes A1..A6 and external axes E1..E6 (degrees or mm; E optional)."""
+
+    KRL_TYPE: ClassVar[str] = "E6AXIS"
+
+
 STRUCT_TYPES: dict[str, type[_Struct]] = {c.KRL_TYPE: c for c in (Frame, Pos, E6Pos, E6Axis)}
+
+KrlValue = bool | int | float | str | KrlEnum | Frame | Pos | E6Pos | E6Axis
+
+
+def format_value(value: KrlValue) -> str:
+    """KRL text for a Python value: bool, int, float, str (quoted), KrlEnum or a structure."""
+    if isinstance(value, bool):
+        return format_bool(value)
+    if isinstance(value, int):
+        return format_int(value)
+    if isinstance(value, float):
+        return format_real(value)
+    if isinstance(value, str):
+        return format_string(value)
+    return value.to_krl()

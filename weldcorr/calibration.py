@@ -17,6 +17,8 @@ from weldcorr.errors import InputError
 from weldcorr.kuka import matrix_from_kuka
 
 ORTHONORMAL_TOL = 1e-6
+#: A camera farther than this from the robot base (metres) means the file is in another unit.
+MAX_CAMERA_DISTANCE_M = 50.0
 _KUKA_KEYS = ("x", "y", "z", "a", "b", "c")
 
 
@@ -39,6 +41,11 @@ def validate_transform(T: object, source: str = "calibration") -> np.ndarray:
     det = float(np.linalg.det(R))
     if det < 0:
         raise InputError(f"{source}: rotation has determinant {det:+.6f} (a reflection), need +1")
+    dist = float(np.linalg.norm(M[:3, 3]))
+    if dist > MAX_CAMERA_DISTANCE_M:
+        raise InputError(f"{source}: translation {dist:.4g} m from the base is not plausible for "
+                         f"a cell (> {MAX_CAMERA_DISTANCE_M:g} m); the matrix must be in metres, "
+                         "not millimetres")
     return M
 
 
@@ -78,6 +85,8 @@ def calibration_from_dict(data: object, source: str = "calibration") -> np.ndarr
 def load_calibration(path: str | Path) -> np.ndarray:
     """Read ``T_base_camera`` (4x4, metres) from a JSON calibration file and validate it."""
     p = Path(path)
+    if p.is_dir():
+        raise InputError(f"calibration file {p} is a folder, not a JSON file")
     try:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:

@@ -83,6 +83,9 @@ def read_frame(path: str | Path) -> np.ndarray:
     """
     p = Path(path)
     suffix = p.suffix.lower()
+    if p.is_dir():
+        raise InputError(f"frame file {p} is a folder (give frame files, or a 'weldcorr scene' "
+                         "folder to weldcorr align --scene)")
     if not p.is_file():
         raise InputError(f"frame file {p} does not exist")
     if suffix not in FRAME_SUFFIXES:
@@ -92,7 +95,11 @@ def read_frame(path: str | Path) -> np.ndarray:
     if suffix == ".npy":
         try:
             arr = np.load(p, allow_pickle=False)
-        except (OSError, ValueError) as exc:
+        except ValueError as exc:
+            if "pickled" in str(exc) or "allow_pickle" in str(exc):  # not a plain numeric array
+                exc = "not a plain numeric .npy array (object or pickled data are not read)"
+            raise InputError(f"frame file {p} is not a readable .npy array: {exc}") from None
+        except OSError as exc:
             raise InputError(f"frame file {p} is not a readable .npy array: {exc}") from None
         arr = _check_array(arr, p)
     else:
@@ -207,7 +214,11 @@ def combine_frames(
         raise InputError("no frames given")
     need = min(max(1, int(min_valid)), len(frames))
     shapes = {np.shape(f) for f in frames}
-    if all(is_organized(np.asarray(f)) for f in frames) and len(shapes) == 1:
+    if all(is_organized(np.asarray(f)) for f in frames):
+        if len(shapes) > 1:  # one capture is one camera: another resolution is a mix-up
+            listed = ", ".join(f"{w}x{h}" for h, w, _ in sorted(shapes))
+            raise InputError(f"the frames of one capture must have one image size; got {listed} "
+                             "(frames from different cameras or captures?)")
         return median_organized(frames, need)
     if len(frames) > 1:
         log.info("frames are unorganized or differ in shape %s: median per voxel", sorted(shapes))

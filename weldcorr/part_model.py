@@ -28,17 +28,34 @@ MIN_VISIBLE_SAMPLES = 100
 MIN_EXTENT_M, MAX_EXTENT_M = 1e-3, 20.0
 
 
+#: Fitted intrinsics within this many pixels of the configured ones are the configured ones;
+#: others are rounded to it. A fit moves by ~0.01 px from capture to capture (noise), and
+#: visibility does not change at that scale: without this every capture missed the sample cache.
+INTRINSICS_STEP_PX = 0.5
+
+
 def intrinsics_for(camera: CameraConfig, organized_frame: np.ndarray | None = None):
-    """``cad.camera.Intrinsics`` from the config, or fitted to an organized camera frame."""
+    """``cad.camera.Intrinsics`` from the config, or fitted to an organized camera frame.
+
+    A fit is snapped to the configured camera when it agrees within ``INTRINSICS_STEP_PX`` and
+    rounded to that step otherwise, so the model-sample cache key is stable across captures.
+    """
     from cad.camera import Intrinsics
 
+    configured = Intrinsics(camera.width, camera.height, camera.fx, camera.fy, camera.cx,
+                            camera.cy, camera.min_range_m, camera.max_range_m)
     if camera.from_frames and organized_frame is not None and fr.is_organized(organized_frame):
         est = fr.estimate_intrinsics(organized_frame)
         if est is not None:
             H, W = organized_frame.shape[:2]
+            ref = (configured.fx, configured.fy, configured.cx, configured.cy)
+            if (W, H) == (configured.width, configured.height) and all(
+                    abs(a - b) <= INTRINSICS_STEP_PX for a, b in zip(est, ref, strict=True)):
+                return configured
+            step = INTRINSICS_STEP_PX
+            est = tuple(round(v / step) * step for v in est)
             return Intrinsics(W, H, *est, camera.min_range_m, camera.max_range_m)
-    return Intrinsics(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy,
-                      camera.min_range_m, camera.max_range_m)
+    return configured
 
 
 @dataclass
@@ -57,12 +74,14 @@ class PartModel:
 
         ``units`` is the file's length unit (m, mm, cm, in). Raises InputError naming the file.
         """
-        from cad.errors import MeshError
+        from cad.errors import MeshError, PointCloudError
         from cad.mesh import UNITS, load_mesh
 
         p = Path(path)
         if units not in UNITS:
             raise InputError(f"model {p}: unknown unit {units!r} (use {', '.join(UNITS)})")
+        if p.is_dir():
+            raise InputError(f"model {p} is a folder, not a model file")
         if not p.is_file():
             raise InputError(f"model file {p} does not exist")
         suffix = p.suffix.lower()
@@ -71,12 +90,16 @@ class PartModel:
         if suffix in MESH_ONLY_SUFFIXES or suffix == ".ply":
             try:
                 mesh = load_mesh(p, units=units)
+                import cad.sampling  # noqa: F401 - Open3D's import (~1 s) belongs to the load,
+                # not to the first alignment's "model" stage
                 log.info("model %s: mesh, %d faces, extent %s mm", p, len(mesh.faces),
                          np.round(mesh.extents * 1e3, 1).tolist())
                 return cls(p, units, mesh=mesh)
-            except MeshError as exc:
-                if suffix != ".ply" or ("point cloud" not in str(exc) and "empty" not in str(exc)):
+            except PointCloudError as exc:  # a scan: read it as a cloud (PLY only)
+                if suffix != ".ply":
                     raise InputError(f"model: {exc}") from None
+            except MeshError as exc:
+                raise InputError(f"model: {exc}") from None
         cloud = fr.finite_points(fr.read_frame(p)) * UNITS[units]
         extent = float(np.max(np.ptp(cloud, axis=0))) if len(cloud) else 0.0
         if len(cloud) < 10:

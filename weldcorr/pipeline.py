@@ -20,6 +20,7 @@ import numpy as np
 from weldcorr import frames as fr
 from weldcorr.config.pipeline import PipelineConfig
 from weldcorr.filters.clusters import keep_touching_clusters
+from weldcorr.filters.edges import remove_jump_edges
 from weldcorr.filters.mls import mls_smooth
 from weldcorr.filters.outliers import remove_statistical_outliers
 from weldcorr.filters.plane import find_support_plane, remove_plane
@@ -174,6 +175,12 @@ def run_alignment(
 
     with timer.stage("median"):  # several frames -> one, per pixel (organized) or per voxel
         combined = fr.combine_frames(frames, cfg.frames.min_valid_frames, cfg.frames.voxel_m)
+    if flt.edges.enabled and np.ndim(combined) == 3:  # flying pixels at depth edges
+        with timer.stage("edges"):
+            e = flt.edges
+            combined, n_edge = remove_jump_edges(combined, e.abs_m, e.rel, e.veil_angle_deg,
+                                                 e.connectivity, e.dilation, e.min_support)
+        log.debug("edges: %d jump-edge pixels removed", n_edge)
     with timer.stage("model"):  # model samples, cached per calibration and intrinsics
         intrinsics = intrinsics_for(cfg.model.camera, combined if T_bc is not None else None)
         model_pts, model_nrm = part.samples(cfg.model, T_bc, intrinsics)

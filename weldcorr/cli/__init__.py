@@ -16,7 +16,7 @@ import sys
 from collections.abc import Sequence
 
 from weldcorr import __version__
-from weldcorr.errors import WeldcorrError
+from weldcorr.errors import InputError, WeldcorrError
 
 # Sub-command modules, in the order ``--help`` lists them. A module missing here is skipped.
 SUBCOMMANDS = ("align", "scene", "serve", "demo")
@@ -42,6 +42,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def as_weldcorr_error(exc: BaseException) -> WeldcorrError | None:
+    """The weldcorr error for ``exc``, or None for a bug (which keeps its traceback).
+
+    ``cad`` has its own error family (no dependency on weldcorr): its errors are bad input.
+    """
+    if isinstance(exc, WeldcorrError):
+        return exc
+    from cad.errors import MeshError, SceneError
+
+    if isinstance(exc, MeshError | SceneError):
+        return InputError(str(exc))
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``weldcorr`` console script; returns the process exit code."""
     parser = build_parser()
@@ -53,9 +67,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
         return int(args.func(args) or 0)
-    except WeldcorrError as exc:
-        print(f"weldcorr {args.command}: error: {exc}", file=sys.stderr)
-        return exc.exit_code
+    except Exception as exc:
+        error = as_weldcorr_error(exc)
+        if error is None:
+            raise
+        print(f"weldcorr {args.command}: error: {error}", file=sys.stderr)
+        return error.exit_code
     except KeyboardInterrupt:
         print(f"weldcorr {args.command}: interrupted", file=sys.stderr)
         return 130

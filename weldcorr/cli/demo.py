@@ -113,19 +113,31 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _truth(out: dict[str, Any], C_true: Any) -> None:
-    """The synthetic camera knows where it put the part: show how close the correction is."""
-    if C_true is None:
+def _truth(out: dict[str, Any], cfg: Any, C_true: Any) -> None:
+    """The synthetic camera knows where it put the part: show how close the correction is.
+
+    The error is measured on the part (its model's vertices moved by the true and by the found
+    correction): C's translation column alone mixes in the rotation's lever arm about the base.
+    """
+    C_found = out["alignment"]["result"]["correction"]["matrix"]
+    if C_true is None or C_found is None:
         return
     import numpy as np
 
+    from cad.mesh import load_mesh
+    from weldcorr.config.cell import model_path
     from weldcorr.kuka import kuka_from_matrix
 
-    t = kuka_from_matrix(np.asarray(C_true))
-    C = np.asarray(out["alignment"]["result"]["correction"]["matrix"])
-    err_mm = 1000.0 * float(np.linalg.norm(C[:3, 3] - np.asarray(C_true)[:3, 3]))
+    C_true = np.asarray(C_true, dtype=np.float64)
+    pc = cfg.parts[out["alignment"]["part"]]
+    v = np.asarray(load_mesh(model_path(pc), units=pc.units).vertices, dtype=np.float64)
+    moved = [v @ np.asarray(T, dtype=np.float64)[:3, :3].T + np.asarray(T)[:3, 3]
+             for T in (C_true, C_found)]
+    err = 1000.0 * np.linalg.norm(moved[0] - moved[1], axis=1)
+    t = kuka_from_matrix(C_true)
     say(f"true displacement (synthetic camera): X {t.x_mm:+.3f} Y {t.y_mm:+.3f} Z {t.z_mm:+.3f} "
-        f"mm, A {t.a_deg:+.4f} deg; translation error {err_mm:.3f} mm")
+        f"mm, A {t.a_deg:+.4f} deg; error on the part: mean {err.mean():.3f} mm, max "
+        f"{err.max():.3f} mm")
 
 
 def _report(out: dict[str, Any], fake: Any, cfg: Any, elapsed_s: float, C_true: Any) -> None:
@@ -135,13 +147,20 @@ def _report(out: dict[str, Any], fake: Any, cfg: Any, elapsed_s: float, C_true: 
     verdict = "accepted" if a["accepted"] else "REJECTED: " + "; ".join(r["reasons"])
     say(f"capture {out['capture']['id']} ({out['capture']['n_frames']} frames), alignment "
           f"{a['id']} of part {a['part']}: {verdict}")
-    say("correction: " + "  ".join(f"{n.upper()} {k[n]:+.3f} mm" for n in "xyz") + "  "
-          + "  ".join(f"{n.upper()} {k[n]:+.4f} deg" for n in "abc"))
-    _truth(out, C_true)
+    if k is not None:
+        say("correction: " + "  ".join(f"{n.upper()} {k[n]:+.3f} mm" for n in "xyz") + "  "
+            + "  ".join(f"{n.upper()} {k[n]:+.4f} deg" for n in "abc"))
+    else:
+        say("correction: none (no finite result)")
+    _truth(out, cfg, C_true)
     t = r["timings_ms"]
     total_ms = t.get("total", sum(t.values()))
-    say(f"quality: fitness {q['fitness']:.3f}, RMSE {q['rmse_mm']:.3f} mm, pipeline "
-        f"{total_ms:.0f} ms, whole cycle over HTTP {elapsed_s * 1000:.0f} ms")
+
+    def fig(value: float | None, fmt: str) -> str:
+        return "n/a" if value is None else format(value, fmt)
+
+    say(f"quality: fitness {fig(q['fitness'], '.3f')}, RMSE {fig(q['rmse_mm'], '.3f')} mm, "
+        f"pipeline {total_ms:.0f} ms, whole cycle over HTTP {elapsed_s * 1000:.0f} ms")
     if out["send"]:
         s = out["send"]
         say(f"sent as {cfg.controller.variables.seq} = {s['seq']}; the controller now holds:")

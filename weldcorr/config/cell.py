@@ -23,8 +23,9 @@ from pydantic import (
     model_validator,
 )
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
+from pydantic_settings.exceptions import SettingsError
 
-from weldcorr.errors import ConfigError
+from weldcorr.errors import ConfigError, InputError
 
 ENV_PREFIX = "WELDCORR_"
 SAMPLE_PREFIX = "sample:"
@@ -118,6 +119,28 @@ class ControllerConfig(_Section):
     variables: VariableMap = Field(default_factory=VariableMap)
 
 
+#: Shortest token accepted (characters).
+MIN_TOKEN_CHARS = 16
+#: Words that mark a token copied from an example instead of a real secret (lowercase).
+PLACEHOLDER_WORDS = ("change-me", "changeme", "change_me", "example", "placeholder",
+                     "replace-me", "your-token", "xxxx")
+TOKEN_HINT = ("make one with: python -c 'import secrets; print(secrets.token_urlsafe(24))' and set "
+              "it in the file or in WELDCORR_API__TOKENS")
+
+
+def token_problem(secret: str) -> str | None:
+    """Why ``secret`` is not acceptable as an API token (too short, a placeholder), or None."""
+    if len(secret) < MIN_TOKEN_CHARS:
+        return f"tokens must have at least {MIN_TOKEN_CHARS} characters; {TOKEN_HINT}"
+    low = secret.lower()
+    word = next((w for w in PLACEHOLDER_WORDS if w in low), None)
+    if word is not None:
+        return f"token contains {word!r}: a placeholder, not a secret; {TOKEN_HINT}"
+    if len(set(secret)) < 6:
+        return f"token has fewer than 6 distinct characters: not a secret; {TOKEN_HINT}"
+    return None
+
+
 class TokenConfig(_Section):
     """One API bearer token. ``operator`` may capture, align and send; ``viewer`` may only read."""
 
@@ -128,8 +151,9 @@ class TokenConfig(_Section):
     @field_validator("token")
     @classmethod
     def _long_enough(cls, v: SecretStr) -> SecretStr:
-        if len(v.get_secret_value()) < 16:
-            raise ValueError("tokens must have at least 16 characters")
+        problem = token_problem(v.get_secret_value())
+        if problem:
+            raise ValueError(problem)
         return v
 
 
@@ -265,8 +289,26 @@ def load_cell_config(path: str | Path | None = None, **overrides: Any) -> CellCo
         cfg = CellConfig(**data)
     except ValidationError as exc:
         raise ConfigError(format_validation_error(exc, f"{origin} (+ {ENV_PREFIX}* env)")) from None
+    except SettingsError as exc:  # an environment variable that is not valid JSON
+        raise ConfigError(f"{origin}: environment override: {_settings_problem(exc)}") from None
     _resolve_paths(cfg, base)
     return cfg
+
+
+def _settings_problem(exc: SettingsError) -> str:
+    """'WELDCORR_API__TOKENS is not valid JSON' from pydantic-settings' 'error parsing value for
+    field "api" from source "EnvSettingsSource"'."""
+    text = str(exc)
+    field = text.split('field "', 1)[1].split('"', 1)[0] if 'field "' in text else ""
+    if not field:
+        return text
+    prefix = f"{ENV_PREFIX}{field.upper()}"
+    import os
+
+    names = sorted(k for k in os.environ if k.upper().startswith(prefix))
+    return (f"{', '.join(names) or prefix} is not valid JSON (lists and tables are given as JSON, "
+            f"e.g. {ENV_PREFIX}API__TOKENS='[{{\"name\": \"op\", \"token\": \"...\", "
+            f"\"role\": \"operator\"}}]')")
 
 
 def _deep_update(base: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
@@ -304,22 +346,35 @@ def model_path(part: PartConfig) -> Path:
     return Path(part.model)
 
 
-def validate_cell(cfg: CellConfig) -> None:
-    """Check what needs the other packages: part models exist and pipeline settings validate."""
+def validate_cell(cfg: CellConfig, *, load_models: bool = True) -> None:
+    """Check what needs the other packages: every part model loads (or, without
+    ``load_models``, exists), the calibration is a rigid transform and pipeline settings validate.
+    """
     problems: list[str] = []
     for name, part in cfg.parts.items():
         try:
             path = model_path(part)
-            if not path.is_file():
+            if path.is_dir():
+                problems.append(f"  parts.{name}.model: {path} is a folder, not a model file")
+            elif not path.is_file():
                 problems.append(f"  parts.{name}.model: file {path} does not exist")
+            elif load_models:
+                from weldcorr.part_model import PartModel
+
+                PartModel.load(path, units=part.units)
         except Exception as exc:  # noqa: BLE001 - report every problem, not the first
             problems.append(f"  parts.{name}.model: {exc}")
         try:
             pipeline_for(cfg, name)
         except ConfigError as exc:
             problems.append("  " + str(exc).replace("\n", "\n  "))
-    if cfg.calibration is not None and not cfg.calibration.is_file():
-        problems.append(f"  calibration: file {cfg.calibration} does not exist")
+    if cfg.calibration is not None:
+        from weldcorr.calibration import load_calibration
+
+        try:
+            load_calibration(cfg.calibration)
+        except InputError as exc:
+            problems.append(f"  calibration: {exc}")
     if cfg.camera.source == "files" and cfg.camera.folder is None:
         problems.append("  camera.folder: the files source needs a folder")
     if cfg.camera.part is not None and cfg.camera.part not in cfg.parts:

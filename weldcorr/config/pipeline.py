@@ -33,6 +33,24 @@ class FramesConfig(BaseModel):
     voxel_m: float = Field(default=0.002, gt=0.0, description="voxel of the unorganized median")
 
 
+class EdgesConfig(BaseModel):
+    """Jump-edge (flying pixel / veil point) removal on the organized median frame."""
+
+    model_config = _STRICT
+
+    enabled: bool = False
+    abs_m: float = Field(default=0.02, ge=0.0, description="range jump to a neighbour (0: off)")
+    rel: float = Field(default=0.0, ge=0.0, description="... or this share of the range")
+    veil_angle_deg: float = Field(
+        default=10.0, ge=0.0, lt=90.0, description="line to a neighbour this close to the ray"
+    )
+    connectivity: Literal[4, 8] = 8
+    min_support: int = Field(
+        default=3, ge=0, le=8, description="keep an edge pixel with this many smooth neighbours"
+    )
+    dilation: int = Field(default=0, ge=0, le=5, description="grow the removed set (pixels)")
+
+
 class RoiConfig(BaseModel):
     """Crop to the model's nominal bounding box plus a margin (base frame)."""
 
@@ -111,6 +129,7 @@ class FiltersConfig(BaseModel):
 
     model_config = _STRICT
 
+    edges: EdgesConfig = Field(default_factory=EdgesConfig)
     roi: RoiConfig = Field(default_factory=RoiConfig)
     plane: PlaneConfig = Field(default_factory=PlaneConfig)
     voxel: VoxelConfig = Field(default_factory=VoxelConfig)

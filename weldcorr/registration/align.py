@@ -21,6 +21,8 @@ from weldcorr.registration.visibility import visible_mask
 log = logging.getLogger(__name__)
 
 Accept = Callable[[RegistrationResult], bool]
+#: Model samples (points, normals; nominal pose, base frame) visible when the part is at C.
+Resample = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 #: Without an ``accept`` callback, 'fallback' mode tries the global search below this fitness.
 FALLBACK_MIN_FITNESS = 0.6
 
@@ -74,10 +76,13 @@ def _facing(P, N, T, viewpoint, max_incidence_deg: float = 90.0) -> np.ndarray:
     return cos > np.cos(np.radians(max_incidence_deg))
 
 
-def _refine_visible(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint):
+def _refine_visible(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint,
+                    resample: Resample | None = None):
     """Model samples still visible at the found pose, and the fine levels re-run with them.
 
-    Returns (fit, P, N); unchanged when nothing is hidden (over 98 % of the samples kept).
+    With ``resample`` the samples are drawn afresh for the found pose (exact, from the mesh);
+    otherwise the point z-buffer drops the hidden ones. Returns (fit, P, N); unchanged when
+    nothing is hidden (over 98 % of the samples kept).
     """
     if viewpoint is None or not cfg.visibility_refine or not np.isfinite(fit.T).all():
         return fit, P, N
@@ -86,10 +91,17 @@ def _refine_visible(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint):
                         cfg.visibility_margin_m)
     if np.count_nonzero(keep) >= 0.98 * len(P) or np.count_nonzero(keep) < 10:
         return fit, P, N
+    P2, N2 = P[keep], N[keep]
+    if resample is not None:
+        P2, N2, _ = _validated(*resample(fit.T), P2)
+        if len(P2) > cfg.max_model_points:
+            pick = np.random.default_rng(1).choice(len(P2), cfg.max_model_points, replace=False)
+            P2, N2 = P2[pick], N2[pick]
     fine = cfg.model_copy(update={"schedule": cfg.schedule[-2:], "centroid_start": False})
-    refit = register_native(P[keep], N[keep], Q, fine, fit.T, viewpoint)
-    log.debug("visibility refine: %d of %d samples visible", np.count_nonzero(keep), len(P))
-    return LocalFit(refit.T, fit.iterations + refit.iterations, refit.converged), P[keep], N[keep]
+    refit = register_native(P2, N2, Q, fine, fit.T, viewpoint)
+    log.debug("visibility refine (%s): %d samples, %d of %d kept by the z-buffer",
+              "resampled" if resample else "z-buffer", len(P2), np.count_nonzero(keep), len(P))
+    return LocalFit(refit.T, fit.iterations + refit.iterations, refit.converged), P2, N2
 
 
 def _finish(fit: LocalFit, P, N, tree, cfg, method, used_global, timings,
@@ -138,6 +150,7 @@ def align(
     T_init: np.ndarray | None = None,
     *,
     viewpoint: np.ndarray | None = None,
+    resample: Resample | None = None,
 ) -> RegistrationResult:
     """Find the correction C (4x4, base frame, metres; measured = C . nominal) of a part.
 
@@ -149,7 +162,10 @@ def align(
     ``FALLBACK_MIN_FITNESS``). The better result is returned. ``viewpoint`` (the camera centre,
     base frame; recommended) orients scene normals for the global search, keeps model points
     facing away from the camera out of the fit, drops samples hidden at the found pose before a
-    final refinement, and leaves unmeasurable points out of fitness and RMSE.
+    final refinement, and leaves unmeasurable points out of fitness and RMSE. ``resample(C)``
+    (optional) returns model samples visible when the part is at C (for a mesh: the nominal
+    samples seen from the camera ``inv(C) @ T_base_camera``); it replaces the z-buffer in that
+    refinement and is called only when the found pose hides part of the nominal samples.
     Raises ``InputError`` for malformed input.
     """
     cfg = config or RegistrationConfig()
@@ -167,7 +183,8 @@ def align(
                                   cfg.backend, 0, False, {}, False, P.mean(axis=0))
     t0 = time.perf_counter()
     tree = cKDTree(Q)
-    fit, Pv, Nv = _refine_visible(_local(P, N, Q, cfg, T0, viewpoint), P, N, Q, cfg, viewpoint)
+    fit, Pv, Nv = _refine_visible(_local(P, N, Q, cfg, T0, viewpoint), P, N, Q, cfg, viewpoint,
+                                  resample)
     t1 = time.perf_counter()
     best = _finish(fit, Pv, Nv, tree, cfg, cfg.backend, False, {"local": (t1 - t0) * 1e3},
                    viewpoint)
@@ -186,7 +203,7 @@ def align(
     for T_g in candidates:
         t4 = time.perf_counter()
         fit, Pv, Nv = _refine_visible(_local(P, N, Q, cfg, T_g, viewpoint), P, N, Q, cfg,
-                                      viewpoint)
+                                      viewpoint, resample)
         timings = dict(best.timings_ms, **{"global": (t3 - t2) * 1e3},
                        refine=(time.perf_counter() - t4) * 1e3)
         cand = _finish(fit, Pv, Nv, tree, cfg, f"global+{cfg.backend}", True, timings,

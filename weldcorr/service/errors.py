@@ -5,7 +5,10 @@ from __future__ import annotations
 import logging
 
 from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from weldcorr.errors import BusyError, WeldcorrError
 
@@ -27,6 +30,34 @@ async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
                          "see the service log", "error": "InternalError"}, 500)
 
 
+def _where(loc: tuple | list) -> str:
+    return ".".join(str(p) for p in loc) or "request"
+
+
+async def _invalid_request(request: Request, exc: Exception) -> JSONResponse:
+    """422 with one readable ``detail`` line (what is wrong where) and the pydantic ``errors``."""
+    assert isinstance(exc, RequestValidationError)
+    errors = jsonable_encoder(exc.errors())
+    parts = [f"{_where(e.get('loc', ()))}: {e.get('msg', 'invalid')}" for e in errors]
+    return JSONResponse({"detail": "invalid request: " + "; ".join(parts),
+                         "error": "InvalidRequest", "errors": errors}, 422)
+
+
+async def _http_error(request: Request, exc: Exception) -> JSONResponse:
+    """401/403/404/405 raised by FastAPI or our dependencies, in the same JSON shape."""
+    assert isinstance(exc, StarletteHTTPException)
+    name = HTTP_ERROR_NAMES.get(exc.status_code, f"HTTP{exc.status_code}")
+    return JSONResponse({"detail": exc.detail, "error": name}, exc.status_code,
+                        headers=getattr(exc, "headers", None))
+
+
+HTTP_ERROR_NAMES = {400: "BadRequest", 401: "Unauthorized", 403: "Forbidden", 404: "NotFound",
+                    405: "MethodNotAllowed", 413: "PayloadTooLarge"}
+
+
 def install_error_handlers(app: FastAPI) -> None:
+    """Every error answer is JSON ``{"detail": str, "error": name}`` (422 adds ``errors``)."""
     app.add_exception_handler(WeldcorrError, _weldcorr_error)
+    app.add_exception_handler(RequestValidationError, _invalid_request)
+    app.add_exception_handler(StarletteHTTPException, _http_error)
     app.add_exception_handler(Exception, _unexpected)

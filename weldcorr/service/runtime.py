@@ -20,7 +20,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from weldcorr.config.cell import CellConfig, model_path, pipeline_for, validate_cell
-from weldcorr.errors import BusyError, ConflictError, InputError, NotFoundError
+from weldcorr.errors import BusyError, ConfigError, ConflictError, InputError, NotFoundError
 from weldcorr.service.auth import Principal, TokenTable, generated_token
 from weldcorr.service.controller import ControllerLink, controller_error
 from weldcorr.service.store import Store
@@ -34,7 +34,7 @@ class CellRuntime:
     """Everything one cell's service needs, created at start and closed at stop."""
 
     def __init__(self, cfg: CellConfig, source: CameraSource | None = None) -> None:
-        validate_cell(cfg)
+        validate_cell(cfg, load_models=False)  # the models are loaded just below
         self.cfg = cfg
         self.pipelines = {name: pipeline_for(cfg, name) for name in cfg.parts}
         self.store = Store(cfg.data_dir)
@@ -53,7 +53,10 @@ class CellRuntime:
         self._worker = ThreadPoolExecutor(1, thread_name_prefix="weldcorr-align")
         self._preview_worker = ThreadPoolExecutor(1, thread_name_prefix="weldcorr-preview")
         self._previews: dict[int, Future[Path | None]] = {}
-        self._models: dict[str, Any] = {}
+        # Loaded now (a bad model fails the start, not the first alignment) and warmed up on the
+        # worker, so the first alignment does not pay for imports and the visible-surface samples.
+        self._models: dict[str, Any] = {name: self._load_model(name) for name in cfg.parts}
+        self._worker.submit(self._warm_up)
         self._results: dict[int, Any] = {}  # alignment results whose picture is not drawn yet
         self._busy: list[tuple[str, float]] = []
 
@@ -114,12 +117,32 @@ class CellRuntime:
             raise NotFoundError(f"part {name!r} is not configured; parts: {known}")
         return name
 
-    def _model(self, part: str) -> Any:
-        if part not in self._models:
-            from weldcorr.pipeline import PartModel
+    def _load_model(self, part: str) -> Any:
+        from weldcorr.pipeline import PartModel
 
-            pc = self.cfg.parts[part]
-            self._models[part] = PartModel.load(model_path(pc), units=pc.units)
+        pc = self.cfg.parts[part]
+        try:
+            return PartModel.load(model_path(pc), units=pc.units)
+        except InputError as exc:
+            raise ConfigError(f"parts.{part}.model: {exc}") from None
+
+    def _warm_up(self) -> None:
+        """Import the registration stack and sample each model for a known calibration."""
+        import weldcorr.registration  # noqa: F401 - the import is the point
+        from weldcorr.part_model import intrinsics_for
+
+        T = self.calibration if self.calibration is not None else getattr(
+            self.source, "T_base_camera", None)
+        if T is None:
+            return
+        for name, model in self._models.items():
+            cfg = self.pipelines[name].model
+            try:
+                model.samples(cfg, np.asarray(T, dtype=np.float64), intrinsics_for(cfg.camera))
+            except Exception as exc:  # noqa: BLE001 - a warm-up never fails the service
+                log.warning("warm-up of part %s failed: %s", name, exc)
+
+    def _model(self, part: str) -> Any:
         return self._models[part]
 
     def _align_job(self, who: str, cid: int, part: str) -> int:

@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from tests.weldcorr.registration.synthetic import CAMERA, scene_of, vertex_errors, yaw_about
+from tests.weldcorr.registration.synthetic import (
+    CAMERA,
+    scene_of,
+    vertex_errors,
+    visible,
+    yaw_about,
+)
 from weldcorr.config.registration import GlobalInitConfig, RegistrationConfig
 from weldcorr.registration import align
 from weldcorr.registration.geometry import voxel_downsample
@@ -40,3 +46,24 @@ def test_accept_callback_triggers_global_search(part):
     result = align(pts, normals, scene, RegistrationConfig(), accept=never)
     assert seen[0] is False and True in seen  # local judged first, then global candidates
     assert vertex_errors(mesh.vertices, C, result.T).max() < 1.0e-3  # the better one is kept
+
+
+def test_resample_hook_gives_samples_visible_at_the_found_pose(part):
+    mesh, pts, normals = part
+    C = yaw_about(np.radians(40.0), mesh.vertices.mean(axis=0), (-0.13, 0.12, 0.0))
+    scene, _ = voxel_downsample(scene_of(mesh, C, 53), 0.002)
+    calls = []
+
+    def resample(T):
+        calls.append(T)
+        moved = mesh.copy()
+        moved.apply_transform(T)
+        p, n = visible(moved, 8000, seed=2)
+        Ti = np.linalg.inv(T)
+        return p @ Ti[:3, :3].T + Ti[:3, 3], n @ Ti[:3, :3].T
+
+    cfg = RegistrationConfig(global_init={"mode": "never"})
+    result = align(pts, normals, scene, cfg, viewpoint=CAMERA, resample=resample)
+    assert calls, "a 40 deg yaw hides nominal samples, so the hook must be used"
+    err = vertex_errors(mesh.vertices, C, result.T)
+    assert err.mean() < 0.3e-3 and err.max() < 1.0e-3, (err.mean(), err.max())
