@@ -2,11 +2,10 @@
 sent back to back within the pipelining window.
 
 Every wait is bounded: a reply must come within ``timeout`` of the moment its caller starts waiting
-for it, and every write of a batch must be answered in full within ``timeout`` of being sent (so
-waiting for room in the window is bounded too; the error names the first unanswered request).
-When a deadline passes, the connection fails with :class:`KvpTimeout`: every call waiting on it
-gets the error and the stream is never read again. A call cancelled while its reply is
-outstanding closes the connection.
+for it; while a batch waits for room in the window, at most ``timeout`` may pass without any
+reply (the error names the first unanswered request). When a deadline passes, the connection
+fails with :class:`KvpTimeout`: every call waiting on it gets the error and the stream is never
+read again. A call cancelled while its reply is outstanding closes the connection.
 """
 
 from __future__ import annotations
@@ -63,63 +62,91 @@ async def batch(conn: Connection, requests: Sequence[Request], timeout: float) -
     """
     loop = asyncio.get_running_loop()
     entries: list[Pending] = []
-    deadlines: list[asyncio.TimerHandle] = []
     chunk: list[Pending] = []
     data: list[bytes] = []
     size = 0
     chunk_limit = max(conn.max_in_flight_bytes // 2, MIN_IN_FLIGHT_BYTES)
-
-    async def flush() -> None:
-        await conn.reserve(size)
-        conn.send_many(chunk, b"".join(data))
-        # bounds the wait for room in the window for later writes, too
-        deadlines.append(loop.call_at(loop.time() + timeout, _expire_first, conn, chunk, timeout))
-
+    watchdog = _Watchdog(conn, entries, timeout)
     try:
-        try:
-            for r in requests:
-                encoded = r.encode()
-                if chunk and size + len(encoded) > chunk_limit:
-                    await flush()
-                    chunk, data, size = [], [], 0
-                e = Pending(r, loop.create_future(), len(encoded))
-                entries.append(e)
-                chunk.append(e)
-                data.append(encoded)
-                size += len(encoded)
-            if chunk:
-                await flush()
-            conn.last_io = loop.time()
-        except BaseException:
-            for e in entries:  # the connection has failed; nobody will await these
-                if e.future.done() and not e.future.cancelled():
-                    e.future.exception()  # retrieved: no "never retrieved" warning
-                e.future.cancel()
-            raise
-        results: list[Reply] = []
-        first_error: BaseException | None = None
-        for e in entries:
-            try:
-                if e.future.done() and not e.future.cancelled():
-                    results.append(e.future.result())
-                else:
-                    results.append(await await_reply(conn, e, timeout))
-            except KvpError as exc:
-                first_error = first_error or exc
-        if first_error is not None:
-            raise first_error
-        return results
+        for r in requests:
+            encoded = r.encode()
+            if chunk and size + len(encoded) > chunk_limit:
+                await conn.reserve(size)
+                conn.send_many(chunk, b"".join(data))
+                watchdog.sent(len(chunk))
+                chunk, data, size = [], [], 0
+            e = Pending(r, loop.create_future(), len(encoded))
+            entries.append(e)
+            chunk.append(e)
+            data.append(encoded)
+            size += len(encoded)
+        if chunk:
+            await conn.reserve(size)
+            conn.send_many(chunk, b"".join(data))
+        conn.last_io = loop.time()
+    except BaseException:
+        for e in entries:  # the connection has failed; nobody will await these
+            if e.future.done() and not e.future.cancelled():
+                e.future.exception()  # retrieved: no "never retrieved" warning
+            e.future.cancel()
+        raise
     finally:
-        for handle in deadlines:
-            handle.cancel()
+        watchdog.cancel()  # from here on every reply has its own deadline
+    results: list[Reply] = []
+    first_error: BaseException | None = None
+    for e in entries:
+        try:
+            if e.future.done() and not e.future.cancelled():
+                results.append(e.future.result())
+            else:
+                results.append(await await_reply(conn, e, timeout))
+        except KvpError as exc:
+            first_error = first_error or exc
+    if first_error is not None:
+        raise first_error
+    return results
 
 
-def _expire_first(conn: Connection, entries: list[Pending], timeout: float) -> None:
-    """Deadline of a write of a batch: its first unanswered request is overdue."""
-    for entry in entries:
-        if not entry.future.done():
-            expire(conn, entry, timeout)
+class _Watchdog:
+    """While a batch is being sent: when no reply at all arrived on the connection for
+    ``timeout`` s and one of the requests sent so far is unanswered, that request is overdue.
+
+    Bounds the wait for room in the window (the replies' own deadlines start only when the batch
+    collects them), with the same rule: at most ``timeout`` between two replies.
+    """
+
+    def __init__(self, conn: Connection, entries: list[Pending], timeout: float) -> None:
+        self.conn = conn
+        self.entries = entries
+        self.timeout = timeout
+        self.count = 0  # entries sent
+        self.handle: asyncio.TimerHandle | None = None
+        self.answered = 0
+
+    def sent(self, n: int) -> None:
+        self.count += n
+        if self.handle is None:
+            self._arm()
+
+    def _arm(self) -> None:
+        self.answered = self.conn.answered
+        loop = asyncio.get_running_loop()
+        self.handle = loop.call_at(loop.time() + self.timeout, self._check)
+
+    def _check(self) -> None:
+        self.handle = None
+        overdue = next((e for e in self.entries[: self.count] if not e.future.done()), None)
+        if overdue is None or self.conn.closed:
             return
+        if self.conn.answered != self.answered:  # progress: watch another period
+            self._arm()
+            return
+        expire(self.conn, overdue, self.timeout)
+
+    def cancel(self) -> None:
+        if self.handle is not None:
+            self.handle.cancel()
+            self.handle = None
 
 
 def expire(conn: Connection, entry: Pending, timeout: float) -> None:

@@ -69,6 +69,23 @@ def _check_id(request_id: int) -> None:
         raise LocalProtocolError(f"request id {request_id!r} is not in 0..65535")
 
 
+def _check_request(request_id: int, name: str, value: str | None) -> None:
+    """Validate a read (``value`` None) or write request; it must fit one server read."""
+    _check_id(request_id)
+    size = HEADER_BYTES + 3 + _check_text("variable name", name, allow_empty=False)
+    if value is not None:
+        size += 2 + _check_text(f"value for {name}", value, allow_empty=True)
+    if size > MAX_REQUEST_BYTES:
+        if value is None:
+            what, note = f"read of {name[:40]!r}...", ""
+        else:
+            what, note = f"write to {name!r}", " (never truncated)"
+        raise LocalProtocolError(
+            f"{what}: request of {size} bytes exceeds the server's {MAX_REQUEST_BYTES}-byte "
+            f"read{note}"
+        )
+
+
 _T = TypeVar("_T")
 
 
@@ -90,13 +107,7 @@ class ReadRequest:
     mode: ClassVar[Mode] = Mode.READ
 
     def __post_init__(self) -> None:
-        _check_id(self.id)
-        size = HEADER_BYTES + 3 + _check_text("variable name", self.name, allow_empty=False)
-        if size > MAX_REQUEST_BYTES:
-            raise LocalProtocolError(
-                f"read of {self.name[:40]!r}...: request of {size} bytes exceeds the server's "
-                f"{MAX_REQUEST_BYTES}-byte read"
-            )
+        _check_request(self.id, self.name, None)
 
     def encode(self) -> bytes:
         name = self.name.encode("ascii")
@@ -113,14 +124,7 @@ class WriteRequest:
     mode: ClassVar[Mode] = Mode.WRITE
 
     def __post_init__(self) -> None:
-        _check_id(self.id)
-        size = HEADER_BYTES + 5 + _check_text("variable name", self.name, allow_empty=False)
-        size += _check_text(f"value for {self.name}", self.value, allow_empty=True)
-        if size > MAX_REQUEST_BYTES:
-            raise LocalProtocolError(
-                f"write to {self.name!r}: request of {size} bytes exceeds the server's "
-                f"{MAX_REQUEST_BYTES}-byte read (never truncated)"
-            )
+        _check_request(self.id, self.name, self.value)
 
     def encode(self) -> bytes:
         name = self.name.encode("ascii")

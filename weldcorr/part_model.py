@@ -49,7 +49,7 @@ def intrinsics_for(camera: CameraConfig, organized_frame: np.ndarray | None = No
         if est is not None:
             H, W = organized_frame.shape[:2]
             ref = (configured.fx, configured.fy, configured.cx, configured.cy)
-            if (W, H) == (configured.width, configured.height) and all(
+            if (configured.width, configured.height) == (W, H) and all(
                     abs(a - b) <= INTRINSICS_STEP_PX for a, b in zip(est, ref, strict=True)):
                 return configured
             step = INTRINSICS_STEP_PX
@@ -133,6 +133,16 @@ class PartModel:
                 self._cache.clear()
             self._cache[key] = self._sample(cfg, T_base_camera, intrinsics)
         return self._cache[key]
+
+    def samples_at(
+        self, C: np.ndarray, cfg: ModelConfig, T_base_camera: np.ndarray, intrinsics
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Nominal-frame samples of what the camera sees when the part sits at ``C`` (uncached).
+
+        ``C`` maps nominal to measured (base frame), so the camera seen from the nominal part is
+        ``inv(C) @ T_base_camera``. Used by the registration to drop samples the found pose hides.
+        """
+        return self._sample(cfg, np.linalg.inv(C) @ T_base_camera, intrinsics)
 
     def _sample(self, cfg, T_base_camera, intrinsics):
         from cad.sampling import sample_surface, sample_visible

@@ -175,7 +175,7 @@ def run_alignment(
 
     with timer.stage("median"):  # several frames -> one, per pixel (organized) or per voxel
         combined = fr.combine_frames(frames, cfg.frames.min_valid_frames, cfg.frames.voxel_m)
-    if flt.edges.enabled and np.ndim(combined) == 3:  # flying pixels at depth edges
+    if flt.edges.enabled and T_bc is not None and np.ndim(combined) == 3:  # camera coords
         with timer.stage("edges"):
             e = flt.edges
             combined, n_edge = remove_jump_edges(combined, e.abs_m, e.rel, e.veil_angle_deg,
@@ -236,8 +236,12 @@ def run_alignment(
 
     with timer.stage("registration"):
         viewpoint = None if T_bc is None else T_bc[:3, 3]
+        resample = None
+        if T_bc is not None and part.mesh is not None and cfg.model.visible_only:
+            def resample(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                return part.samples_at(C, cfg.model, T_bc, intrinsics)
         reg = align(model_pts, model_nrm, pts, cfg.registration, accept=accept,
-                    viewpoint=viewpoint)
+                    viewpoint=viewpoint, resample=resample)
     with timer.stage("gates"):
         verdict = gates.evaluate(reg, cfg.gates)
     for key, value in reg.timings_ms.items():

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from cad.errors import MeshError
+from cad.errors import MeshError, PointCloudError
 from cad.mesh import UNITS, as_pose, load_mesh, pose_from_kuka
 
 
@@ -125,9 +125,26 @@ def test_point_cloud_ply_is_not_a_mesh(tmp_path):
     cloud = trimesh.PointCloud(np.random.default_rng(0).random((50, 3)) * 100)
     path = tmp_path / "cloud.ply"
     cloud.export(path)
-    with pytest.raises(MeshError, match="point cloud|empty") as exc:
+    with pytest.raises(PointCloudError, match="point cloud") as exc:
         load_mesh(path)
-    assert "cloud.ply" in str(exc.value)
+    assert "cloud.ply" in str(exc.value) and exc.value.path == path
+    assert isinstance(exc.value, MeshError)
+
+
+def test_empty_and_garbage_ply_are_not_point_clouds(tmp_path):
+    """Callers that read clouds catch PointCloudError: an empty file must not pass for one."""
+    empty = _write(tmp_path, "empty.ply", "ply\nformat ascii 1.0\nelement vertex 0\nend_header\n")
+    junk = _write(tmp_path, "junk.ply", b"\x00\x01garbage" * 3)
+    for path in (empty, junk):
+        with pytest.raises(MeshError) as exc:
+            load_mesh(path)
+        assert not isinstance(exc.value, PointCloudError), exc.value
+
+
+def test_a_folder_is_named_as_a_folder(tmp_path):
+    (tmp_path / "part.stl").mkdir()
+    with pytest.raises(MeshError, match="is a folder"):
+        load_mesh(tmp_path / "part.stl")
 
 
 def test_nan_vertices(tmp_path):

@@ -158,6 +158,13 @@ async def test_fault_replies_garbage_truncation_failure_and_drop() -> None:
             assert await asyncio.wait_for(conn[0].read(), 2) == b""
 
 
+async def test_wrong_mode_fault_answers_a_read_as_a_write() -> None:
+    async with server(faults=FaultPlan(wrong_mode_on={"corr_z"})) as fc, raw(fc) as conn:
+        fc.store.set("CORR_Z", 12.5)
+        reply = await ask(conn, encode_read(1, "CORR_Z"), 20)
+        assert reply == h("00 01 00 10 01 00 0A") + b"12.5000000" + h("00 01 01")
+
+
 async def test_latency_delays_replies_in_order() -> None:
     async with server(faults=FaultPlan(latency_s=0.05)) as fc, raw(fc) as conn:
         t0 = time.monotonic()

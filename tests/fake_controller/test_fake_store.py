@@ -97,6 +97,15 @@ def test_writes_are_type_checked_like_krl(name: str, text: str) -> None:
     assert s.snapshot() == before
 
 
+@pytest.mark.parametrize("text", ["1E999", "-1e400", "1E39"])
+def test_reals_beyond_the_float32_range_are_refused(text: str) -> None:
+    s = VariableStore.default()
+    assert s.write_text("TRANSLX", text) is False  # 1E999 used to be stored as inf (regression)
+    assert s.write_text("CORR_FRAME.X", text) is False
+    assert s.write_text("CORR_FRAME", f"{{X {text}}}") is False
+    assert s.get("TRANSLX") == 0.0 and s.get("CORR_FRAME") == Frame()
+
+
 def test_frame_writes_components_and_partial_aggregates() -> None:
     s = VariableStore.default()
     assert s.write_text("CORR_FRAME", "{FRAME: X 1.5, Y -2.0, Z 0.25, A 0.0, B 0.0, C 0.0}")

@@ -61,6 +61,13 @@ def test_parse_real_refuses_garbage(bad: str) -> None:
         kv.parse_real(bad)
 
 
+@pytest.mark.parametrize("bad", ["1E999", "-1e400", "9" * 400])
+def test_parse_real_refuses_text_beyond_any_float(bad: str) -> None:
+    # float() turns these into +-inf without complaint; KRL has no Inf (regression)
+    with pytest.raises(ValueFormatError, match="out of range"):
+        kv.parse_real(bad)
+
+
 @given(st.floats(allow_nan=False, allow_infinity=False, min_value=-3e38, max_value=3e38))
 @settings(max_examples=200, deadline=None)
 def test_format_real_round_trips_exactly_without_exponent(x: float) -> None:

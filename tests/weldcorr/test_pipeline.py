@@ -15,7 +15,7 @@ from weldcorr.frames import read_frame
 from weldcorr.kuka import kuka_from_matrix, matrix_from_kuka
 from weldcorr.pipeline import AlignmentResult, PartModel, run_alignment
 
-STAGES = ("median", "model", "to_base", "roi", "plane", "voxel", "outliers", "mls",
+STAGES = ("median", "edges", "model", "to_base", "roi", "plane", "voxel", "outliers", "mls",
           "registration", "gates", "total")
 
 
@@ -53,7 +53,7 @@ def test_synthetic_scene_is_found_accurately(scene, aligned):
     assert result.fitness > 0.7 and 0 < result.rmse_m < 0.003
     assert len(result.constraint) == 6
     assert set(STAGES) <= set(result.timings_ms)
-    assert stages[:3] == ["median", "model", "to_base"] and "registration" in stages
+    assert stages[:4] == ["median", "edges", "model", "to_base"] and "registration" in stages
 
 
 def test_to_json_is_the_align_contract(aligned):
@@ -159,3 +159,18 @@ def test_ply_point_cloud_and_ply_mesh_models(tmp_path, real_data):
     assert pn[0].shape == pn[1].shape and np.allclose(np.linalg.norm(pn[1], axis=1), 1)
     mesh = PartModel.load(real_data / "opencv_surface_matching" / "parasaurolophus_6700.ply")
     assert mesh.mesh is not None and len(mesh.mesh.faces) == 9140
+
+
+def test_edge_filter_runs_on_calibrated_organized_frames_only(scene, aligned):
+    part, result, _ = aligned
+    off = PipelineConfig.model_validate({"filters": {"edges": {"enabled": False}}})
+    plain = run_alignment(part, scene.frames, scene.T_base_camera, off)
+    assert "edges" not in plain.timings_ms and "edges" in result.timings_ms
+    assert len(plain.scene_points) > len(result.scene_points)  # some flying pixels went
+    err = vertex_errors_mm(part, plain.correction, scene.C_true)
+    assert plain.accepted and err.max() < 2.0
+    T = np.asarray(scene.T_base_camera)  # frames already in the base frame: no camera origin
+    base = [(f.reshape(-1, 3) @ T[:3, :3].T + T[:3, 3]).reshape(f.shape) for f in scene.frames]
+    stages: list[str] = []
+    run_alignment(part, base, None, PipelineConfig(), progress=stages.append)
+    assert "edges" not in stages and stages[0] == "median"

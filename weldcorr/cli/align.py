@@ -66,10 +66,15 @@ def _scene_inputs(
         if model is None and (path / "scene.json").is_file():
             try:
                 meta = json.loads((path / "scene.json").read_text(encoding="utf-8"))
+            except (ValueError, OSError) as exc:
+                raise InputError(f"scene folder {path}: scene.json is not readable JSON ({exc}); "
+                                 "give --model") from None
+            try:
                 model = path / str(meta["model"])
                 units = units or str(meta.get("units", "mm"))
-            except (ValueError, KeyError, TypeError, OSError):
-                raise InputError(f"scene folder {path}: scene.json names no model") from None
+            except (KeyError, TypeError):
+                raise InputError(f"scene folder {path}: scene.json names no model; give --model"
+                                 ) from None
     if model is None:
         raise InputError("--model is required (or a scene folder whose scene.json names one)")
     return frames, calibration, model, units

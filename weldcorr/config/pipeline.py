@@ -34,19 +34,23 @@ class FramesConfig(BaseModel):
 
 
 class EdgesConfig(BaseModel):
-    """Jump-edge (flying pixel / veil point) removal on the organized median frame."""
+    """Jump-edge (flying pixel / veil point) removal on the organized median frame.
+
+    Runs only with a calibration (the frame is then in camera coordinates, the camera at the
+    origin); unorganized frames pass unchanged.
+    """
 
     model_config = _STRICT
 
-    enabled: bool = False
-    abs_m: float = Field(default=0.02, ge=0.0, description="range jump to a neighbour (0: off)")
-    rel: float = Field(default=0.0, ge=0.0, description="... or this share of the range")
+    enabled: bool = True
+    abs_m: float = Field(default=0.01, ge=0.0, description="range jump to a neighbour (0: off)")
+    rel: float = Field(default=0.02, ge=0.0, description="... or this share of the range")
     veil_angle_deg: float = Field(
         default=10.0, ge=0.0, lt=90.0, description="line to a neighbour this close to the ray"
     )
     connectivity: Literal[4, 8] = 8
     min_support: int = Field(
-        default=3, ge=0, le=8, description="keep an edge pixel with this many smooth neighbours"
+        default=4, ge=0, le=8, description="keep an edge pixel with this many smooth neighbours"
     )
     dilation: int = Field(default=0, ge=0, le=5, description="grow the removed set (pixels)")
 

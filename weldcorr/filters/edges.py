@@ -2,18 +2,23 @@
 
 A time-of-flight pixel whose footprint straddles a depth edge reports a range between the two
 surfaces: a "flying pixel", and along a silhouette a "veil" of them hanging between the part and
-what lies behind it. In an organized frame they are found from the pixel grid alone: a pixel is
-removed when, against any of its 4 or 8 neighbours (both pixels with a return),
+what lies behind it. In an organized frame they are found from the pixel grid alone. A pair of
+neighbouring pixels (4- or 8-connected, both with a return) is an edge when
 
-- the range jumps by more than ``max(abs_m, rel * range)`` (``abs_m <= 0`` and ``rel <= 0``
-  switch this test off), or
-- the line to the neighbour runs within ``veil_angle_deg`` of the viewing ray (the classic
-  veil/shadow-point test: the "surface" between the two pixels would be seen at a grazing
-  angle of more than ``90 - veil_angle_deg`` degrees; 0 switches it off).
+- the range jumps by more than ``max(abs_m, rel * range)`` (both 0: test off), or
+- the line between the two points runs within ``veil_angle_deg`` of the viewing ray (the
+  classic veil/shadow-point test: the "surface" between them would be seen at a grazing angle
+  of more than ``90 - veil_angle_deg`` degrees; 0: test off). The line's lateral extent is
+  taken as range x the angle between neighbouring rays (the median over the frame, so no
+  intrinsics are needed), not from the points themselves: lateral point noise (a jittered
+  ray) would otherwise make close neighbours on a plain surface look like a veil.
 
-Both pixels of such a pair are removed, then the removed set is grown by ``dilation`` pixels
-(8-connected). NaN neighbours are not edges. Camera coordinates (the camera at the origin),
-metres; fully vectorized (array slices per neighbour direction).
+With ``min_support = 0`` every pixel of an edge pair is removed (the classic rule: both sides
+of each depth jump go). With ``min_support = k`` a pixel is removed only if it has an edge and
+fewer than k neighbours that continue its surface: a pixel on a straight edge of a surface has
+5 such neighbours (8-connected; 3 when 4-connected), a one-pixel veil at most 3 (2). Then the
+removed set can be grown by ``dilation`` pixels (8-connected). NaN neighbours are not edges.
+Camera coordinates (the camera at the origin), metres; vectorized (array slices per direction).
 """
 
 from __future__ import annotations
@@ -51,10 +56,21 @@ def _dilate(mask: np.ndarray, steps: int) -> np.ndarray:
     return out
 
 
+def _ray_angle(a: np.ndarray, b: np.ndarray, both: np.ndarray, step: int = 8) -> float:
+    """Median angle (rad) between the rays through neighbouring pixels (a sparse grid of pairs)."""
+    sub = both[::step, ::step]
+    pa = a[::step, ::step][sub].astype(np.float64)
+    pb = b[::step, ::step][sub].astype(np.float64)
+    if len(pa) == 0:
+        return 0.0
+    cross = np.cross(pa, pb)
+    sin = np.sqrt((cross * cross).sum(axis=1) / ((pa * pa).sum(axis=1) * (pb * pb).sum(axis=1)))
+    return float(np.median(sin))
+
 def jump_edge_mask(
     frame: np.ndarray,
-    abs_m: float = 0.02,
-    rel: float = 0.0,
+    abs_m: float = 0.01,
+    rel: float = 0.02,
     veil_angle_deg: float = 10.0,
     connectivity: int = 8,
     dilation: int = 0,
@@ -78,28 +94,22 @@ def jump_edge_mask(
     edge = np.zeros((H, W), dtype=bool)  # an edge to at least one neighbour
     support = np.zeros((H, W), dtype=np.int8)  # neighbours that continue the surface
     use_jump = abs_m > 0 or rel > 0
-    cos2 = np.float32(math.cos(math.radians(veil_angle_deg)) ** 2)
-    use_veil = veil_angle_deg > 0
+    cot = np.float32(1.0 / math.tan(math.radians(veil_angle_deg))) if veil_angle_deg > 0 else None
     for dy, dx in _OFFSETS_8 if connectivity == 8 else _OFFSETS_4:
         if dy >= H or abs(dx) >= W:
             continue
         sa, sb = _pair_slices(dy, dx)
         both = ok[sa] & ok[sb]
         with np.errstate(invalid="ignore"):
-            dr = r[sb] - r[sa]
-            bad = np.zeros_like(both)
+            dr = np.abs(r[sb] - r[sa])
+            near = np.minimum(r[sa], r[sb])
+            lim = np.full_like(near, np.inf)
             if use_jump:
-                lim = np.minimum(r[sa], r[sb])
-                lim *= np.float32(rel)
-                np.maximum(lim, np.float32(abs_m), out=lim)
-                bad |= np.abs(dr) > lim
-            if use_veil:  # the ray through a pixel and its neighbour's differ by < 0.2 deg,
-                # so the line's component along the ray is the range difference
-                d2 = np.square(x[sb] - x[sa])
-                d2 += np.square(y[sb] - y[sa])
-                d2 += np.square(z[sb] - z[sa])
-                d2 *= cos2
-                bad |= np.square(dr) > d2  # angle(ray, line) < veil_angle_deg
+                lim = np.maximum(near * np.float32(rel), np.float32(abs_m))
+            if cot is not None:  # |dr| > lateral / tan(angle): the line runs along the ray
+                alpha = _ray_angle(P[sa], P[sb], both)
+                np.minimum(lim, near * np.float32(alpha * cot), out=lim)
+            bad = dr > lim
         good = both & ~bad
         bad &= both
         edge[sa] |= bad
@@ -114,8 +124,8 @@ def jump_edge_mask(
 
 def remove_jump_edges(
     frame: np.ndarray,
-    abs_m: float = 0.02,
-    rel: float = 0.0,
+    abs_m: float = 0.01,
+    rel: float = 0.02,
     veil_angle_deg: float = 10.0,
     connectivity: int = 8,
     dilation: int = 0,

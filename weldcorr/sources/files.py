@@ -37,9 +37,21 @@ class FilesSource:
 
     @classmethod
     def from_config(cls, cfg: CellConfig) -> FilesSource:
+        """The source of ``[camera]``; a folder calibration that does not load, or none at all
+        while the cell has none either, is a ConfigError now rather than at the first alignment."""
         if cfg.camera.folder is None:
             raise ConfigError("camera.folder: the files source needs a folder")
-        return cls(cfg.camera.folder, cfg.camera.pattern)
+        source = cls(cfg.camera.folder, cfg.camera.pattern)
+        calib = source.folder / "calibration.json"
+        if calib.exists():
+            try:
+                source._calibration()
+            except InputError as exc:
+                raise ConfigError(f"camera.folder: {exc}") from None
+        elif cfg.calibration is None:
+            raise ConfigError(f"camera.folder: {source.folder} has no calibration.json and the "
+                              "cell sets no calibration; alignments need T_base_camera")
+        return source
 
     def files(self) -> list[Path]:
         return sorted(p for p in self.folder.glob(self.pattern) if p.is_file())

@@ -155,3 +155,23 @@ def test_serve_check_accepts_a_real_token(capsys, monkeypatch):
         [{"name": "op", "token": secrets.token_urlsafe(24), "role": "operator"}]))
     assert main(["serve", "--check"]) == 0
     assert "configuration ok" in capsys.readouterr().out
+
+
+def test_serve_check_refuses_a_files_source_without_any_calibration(capsys, tmp_path):
+    """Was accepted by --check; every alignment would then have failed at run time."""
+    folder = tmp_path / "drops"
+    folder.mkdir()
+    cell = tmp_path / "cell.toml"
+    cell.write_text(f'[camera]\nsource = "files"\nfolder = "{folder}"\n')
+    _fails_clearly(capsys, ["serve", "--config", str(cell), "--check"], "no calibration.json")
+    (folder / "calibration.json").write_text('{"matrix": [[1]]}')
+    _fails_clearly(capsys, ["serve", "--config", str(cell), "--check"], "calibration.json",
+                   "4x4")
+
+
+def test_a_scene_folder_with_broken_scene_json_says_so(capsys, scene_dir, tmp_path):
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "frame_000.npy").write_bytes((scene_dir / "frame_000.npy").read_bytes())
+    (broken / "scene.json").write_text("{not json")
+    _fails_clearly(capsys, ["align", "--scene", str(broken)], "not readable JSON", "--model")

@@ -3,6 +3,7 @@ and `weldcorr serve --check` work from the command line."""
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sys
@@ -74,6 +75,11 @@ def test_demo_runs_a_full_cycle(tmp_path):
     out = res.stdout
     assert "accepted" in out and "sent as CORR_SEQ = 1" in out
     assert "CORR_VALID   TRUE" in out and "true displacement (synthetic camera)" in out
+    # The error is measured on the part (vertices), not as C's translation column, which mixes
+    # in the rotation's lever arm about the base origin (0.1 deg there read as 2 mm).
+    match = re.search(r"error on the part: mean ([0-9.]+) mm, max ([0-9.]+) mm", out)
+    assert match, out
+    assert float(match.group(1)) <= float(match.group(2)) < 2.0
     assert preview.read_bytes().startswith(b"\x89PNG")
     assert (tmp_path / "data" / "weldcorr.db").is_file()
 

@@ -1,0 +1,58 @@
+"""Regressions of the client's deadlines against a real FakeController over TCP (127.0.0.1:0):
+every wait is bounded, whatever the server does wrong."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+import pytest
+
+from fake_controller.faults import FaultPlan
+from fake_controller.server import FakeController
+from kvp_client import KvpClient, KvpTimeout, RemoteProtocolError
+
+#: Far beyond the calls' own deadlines: reaching it means a call had no deadline.
+GUARD_S = 5.0
+
+
+@pytest.mark.parametrize("pipelining", [False, True])
+async def test_a_batch_larger_than_the_window_times_out_on_a_stalled_server(
+    pipelining: bool,
+) -> None:
+    # 200 writes are ~4.6 kB: more than the 2048-byte window, so the batch must wait for room
+    # while the server says nothing. That wait used to have no deadline (hung forever).
+    items = [("TRANSLX", f"{i}.5") for i in range(200)]
+    async with FakeController(faults=FaultPlan(stall_after=2)) as fc:  # message 1 is the probe
+        c = KvpClient("127.0.0.1", fc.port, timeout_s=0.1, pipelining=pipelining)
+        try:
+            await c.connect()
+            t0 = time.monotonic()
+            with pytest.raises(KvpTimeout, match="TRANSLX.*no reply"):
+                await asyncio.wait_for(c.write_many(items), GUARD_S)
+            assert time.monotonic() - t0 < 1.0
+            assert not c.connected
+            fc.faults = FaultPlan()
+            assert await c.write_many(items, timeout_s=2.0) == [v for _, v in items]
+            assert c.connections_opened == 2
+        finally:
+            await c.close()
+
+
+async def test_a_reply_with_the_wrong_mode_fails_the_call_at_once() -> None:
+    # The reply's entry used to be dropped before the mode check: the call was never answered,
+    # not even by its own deadline (hung forever).
+    async with FakeController(faults=FaultPlan(wrong_mode_on={"TRANSLY"})) as fc:
+        c = KvpClient("127.0.0.1", fc.port, timeout_s=2.0)
+        try:
+            await c.connect()
+            t0 = time.monotonic()
+            with pytest.raises(RemoteProtocolError, match="mode 1, request had mode 0"):
+                await asyncio.wait_for(c.read("TRANSLY"), GUARD_S)
+            assert time.monotonic() - t0 < 1.0  # at once, not at the 2 s deadline
+            assert not c.connected
+            fc.faults = FaultPlan()
+            assert await c.read("TRANSLY") == "0.0"
+            assert c.connections_opened == 2
+        finally:
+            await c.close()
