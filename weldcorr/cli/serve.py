@@ -39,15 +39,21 @@ def run(args: argparse.Namespace) -> int:
               f"{cfg.camera.source}, controller {cfg.controller.host}:{cfg.controller.port}")
         return 0
     from weldcorr.service.app import create_app
+    from weldcorr.service.runtime import CellRuntime
     from weldcorr.service.server import bind, serve
 
     host = args.host or cfg.api.host
     port = cfg.api.port if args.port is None else args.port
     logging.getLogger("weldcorr").setLevel(logging.INFO)
     sock = bind(host, port)
+    try:  # built before uvicorn: a bad data folder or token file is one line, exit 2
+        runtime = CellRuntime(cfg)
+    except BaseException:
+        sock.close()
+        raise
     port = sock.getsockname()[1]
     shown = f"[{host}]" if ":" in host else host
     say(f"weldcorr serve: http://{shown}:{port}/ (operator page), /docs (API); data in "
         f"{cfg.data_dir}")
-    serve(create_app(cfg), sock)
+    serve(create_app(cfg, runtime=runtime), sock)
     return 0

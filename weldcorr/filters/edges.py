@@ -74,7 +74,7 @@ def jump_edge_mask(
     veil_angle_deg: float = 10.0,
     connectivity: int = 8,
     dilation: int = 0,
-    min_support: int = 0,
+    min_support: int = 4,
 ) -> np.ndarray:
     """(H, W) bool mask of the pixels to remove from an organized (H, W, 3) frame.
 
@@ -129,7 +129,7 @@ def remove_jump_edges(
     veil_angle_deg: float = 10.0,
     connectivity: int = 8,
     dilation: int = 0,
-    min_support: int = 0,
+    min_support: int = 4,
 ) -> tuple[np.ndarray, int]:
     """The frame with jump-edge pixels set to NaN, and how many were removed.
 

@@ -86,16 +86,24 @@ def _run_level(P, N, tree, Q, T, level: LevelConfig, cfg: RegistrationConfig, QN
     """
     kind, c, w_p2p = cfg.kernel, level.kernel_scale_m, cfg.point_to_point_weight
     lam = cfg.lm_initial_lambda
+    max_cos = max(0.0, float(np.cos(np.radians(cfg.fit_max_incidence_deg))))
     for it in range(1, level.max_iterations + 1):
         p = transform(T, P)
         d, idx = tree.query(p, distance_upper_bound=level.max_correspondence_m,
                             workers=cfg.num_threads)
         ok = np.isfinite(d)
-        if viewpoint is not None:
-            ok &= np.einsum("ij,ij->i", N @ T[:3, :3].T, viewpoint - p) > 0.0
+        if viewpoint is not None:  # facing the camera, and not seen too obliquely
+            ray = viewpoint - p
+            ok &= (np.einsum("ij,ij->i", N @ T[:3, :3].T, ray)
+                   > max_cos * np.sqrt(np.einsum("ij,ij->i", ray, ray)))
         if QN is not None:  # pairs whose surfaces disagree in direction are not the same surface
             cos = np.abs(np.einsum("ij,ij->i", N @ T[:3, :3].T, QN[np.minimum(idx, len(Q) - 1)]))
             ok &= cos >= cfg_cos(cfg)
+            if cfg.max_tangential_m is not None:  # a partner beside the model point, not under
+                e = p - Q[np.minimum(idx, len(Q) - 1)]
+                en = np.einsum("ij,ij->i", N @ T[:3, :3].T, e)
+                tang2 = np.einsum("ij,ij->i", e, e) - en * en
+                ok &= tang2 <= max(cfg.max_tangential_m, level.voxel_m) ** 2
         if np.count_nonzero(ok) < 6:
             log.debug("level voxel=%.4f: only %d pairs", level.voxel_m, np.count_nonzero(ok))
             return T, it, False

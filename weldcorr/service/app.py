@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from typing import TYPE_CHECKING
 
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
@@ -18,17 +19,28 @@ from weldcorr.service.routes import ROUTERS
 from weldcorr.service.routes.page import STATIC
 from weldcorr.sources import CameraSource
 
+if TYPE_CHECKING:
+    from weldcorr.service.runtime import CellRuntime
+
 log = logging.getLogger(__name__)
 
 
-def create_app(config: CellConfig, *, source: CameraSource | None = None) -> FastAPI:
-    """The FastAPI app for one cell. ``source`` replaces the configured camera (tests, demo)."""
+def create_app(config: CellConfig, *, source: CameraSource | None = None,
+               runtime: CellRuntime | None = None) -> FastAPI:
+    """The FastAPI app for one cell. ``source`` replaces the configured camera (tests, demo).
+
+    ``runtime``: one built already (``weldcorr serve`` builds it before uvicorn starts, so a bad
+    data folder or token file is one clear error, not a traceback in uvicorn's startup); the app
+    closes it at shutdown. Without it the lifespan builds one.
+    """
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         from weldcorr.service.runtime import CellRuntime
 
-        runtime = CellRuntime(config, source=source)
+        nonlocal runtime
+        if runtime is None:
+            runtime = CellRuntime(config, source=source)
         app.state.runtime = runtime
         log.info("cell %r: camera %s, controller %s, data %s", config.name,
                  runtime.source.name, runtime.controller.address, config.data_dir)
@@ -36,6 +48,7 @@ def create_app(config: CellConfig, *, source: CameraSource | None = None) -> Fas
             yield
         finally:
             runtime.close()
+            runtime = None  # a later start builds a fresh one
 
     app = FastAPI(title="weldcorr cell service", version=__version__, lifespan=lifespan,
                   description="Capture, align and send pose corrections to a KUKA robot.")

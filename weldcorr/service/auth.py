@@ -15,7 +15,8 @@ import secrets
 from dataclasses import dataclass
 from pathlib import Path
 
-from weldcorr.config.cell import TokenConfig
+from weldcorr.config.cell import TokenConfig, token_problem
+from weldcorr.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -51,13 +52,20 @@ class TokenTable:
 def generated_token(data_dir: Path) -> TokenConfig:
     """The operator token kept in ``<data_dir>/api-token`` (created once, mode 0600)."""
     path = Path(data_dir) / "api-token"
-    if path.is_file():
-        secret = path.read_text().strip()
-    else:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        secret = secrets.token_urlsafe(24)
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        with os.fdopen(fd, "w") as fh:
-            fh.write(secret + "\n")
+    try:
+        if path.is_file():
+            secret = path.read_text().strip()
+        else:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            secret = secrets.token_urlsafe(24)
+            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            with os.fdopen(fd, "w") as fh:
+                fh.write(secret + "\n")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read or write the API token ({exc})") from None
+    problem = token_problem(secret)
+    if problem:
+        raise ConfigError(f"{path}: {problem.split(';')[0]}; delete the file to have a new token "
+                          "made, or configure api.tokens")
     log.warning("no API tokens configured: using the operator token in %s", path)
     return TokenConfig(name="local-operator", token=secret, role="operator")

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from weldcorr.errors import ConfigError
+
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS captures (
     id INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -71,12 +73,16 @@ class Store:
 
     def __init__(self, data_dir: Path) -> None:
         self.data_dir = Path(data_dir)
-        self.data_dir.mkdir(parents=True, exist_ok=True)
-        (self.data_dir / "captures").mkdir(exist_ok=True)
-        (self.data_dir / "previews").mkdir(exist_ok=True)
         self.path = self.data_dir / "weldcorr.db"
+        try:
+            self.data_dir.mkdir(parents=True, exist_ok=True)
+            (self.data_dir / "captures").mkdir(exist_ok=True)
+            (self.data_dir / "previews").mkdir(exist_ok=True)
+            self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
+        except (OSError, sqlite3.Error) as exc:
+            raise ConfigError(f"data_dir: cannot keep the record in {self.data_dir} "
+                              f"({getattr(exc, 'strerror', None) or exc})") from None
         self._lock = threading.Lock()
-        self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
         self._db.row_factory = _row
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=NORMAL")

@@ -175,3 +175,26 @@ def test_a_scene_folder_with_broken_scene_json_says_so(capsys, scene_dir, tmp_pa
     (broken / "frame_000.npy").write_bytes((scene_dir / "frame_000.npy").read_bytes())
     (broken / "scene.json").write_text("{not json")
     _fails_clearly(capsys, ["align", "--scene", str(broken)], "not readable JSON", "--model")
+
+
+@pytest.mark.parametrize("case", ["weak-token-file", "data-dir-unusable"])
+def test_serve_start_failures_are_one_line_not_uvicorn_tracebacks(tmp_path, case):
+    """Were a traceback from uvicorn's startup and exit 3 (our code for 'rejected by the gates'),
+    after the 'http://...' line had already claimed the service was up."""
+    data = tmp_path / "data"
+    if case == "weak-token-file":
+        data.mkdir()
+        (data / "api-token").write_text("short\n")
+        expect = "api-token"
+    else:
+        (tmp_path / "blocker").write_text("a file where a folder must be")
+        data = tmp_path / "blocker" / "data"
+        expect = "data_dir"
+    cell = tmp_path / "cell.toml"
+    cell.write_text(f'data_dir = "{data}"\n[parts.bracket]\nmodel = "sample:bracket"\n')
+    res = subprocess.run([sys.executable, "-m", "weldcorr", "serve", "--config", str(cell),
+                          "--port", "0"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert res.stdout == ""  # no "serving on ..." line for a service that never ran
+    assert res.stderr.startswith("weldcorr serve: error: ") and expect in res.stderr
+    assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1

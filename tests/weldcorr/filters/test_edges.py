@@ -42,10 +42,8 @@ def box_scene(seed: int = 0, veil: str = "random"):
     ring = np.zeros((H, W), dtype=bool)  # the one-pixel border just outside the box
     ring[29:91, 39:121] = True
     ring &= ~box
-    if veil == "random":  # every mixed pixel its own share of near and far
-        mix = rng.uniform(0.15, 0.85, (H, W))
-    else:  # a smooth veil: one share along the whole border
-        mix = np.full((H, W), 0.5)
+    # random: every mixed pixel its own share of near and far; smooth: one share all along
+    mix = rng.uniform(0.15, 0.85, (H, W)) if veil == "random" else np.full((H, W), 0.5)
     z_face[ring] = 1.0 + mix[ring] * 0.2
     r = z_face / rays[..., 2] + rng.normal(0.0, 0.0005, (H, W))  # 0.5 mm range noise
     frame = (rays * r[..., None]).astype(np.float32)
