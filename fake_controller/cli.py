@@ -19,13 +19,24 @@ from fake_controller.server import FakeController
 from fake_controller.store import DeclError, VariableStore
 
 
+def _port(text: str) -> int:
+    """A TCP port number 0-65535 (argparse type)."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{port} is outside 0-65535")
+    return port
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="fake-controller", description="Fake KUKAVARPROXY server (KRL variable store)."
     )
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument(
-        "--port", type=int, default=7000, help="TCP port; 0 picks a free one (default 7000)"
+        "--port", type=_port, default=7000, help="TCP port; 0 picks a free one (default 7000)"
     )
     p.add_argument(
         "--vars",

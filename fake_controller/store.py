@@ -215,7 +215,10 @@ class VariableStore:
         if value is None:
             value = _default(t)
             if value is None:
-                raise ValueError(f"ENUM variable {key} of type {t} needs a value (#NAME)")
+                raise ValueError(
+                    f"{t} is not a KRL base type, so {key} is taken as an ENUM of type {t} and "
+                    "needs a value (#NAME); expected e.g. DECL GLOBAL REAL NAME = 0.0"
+                )
         elif isinstance(value, str) and (t != "CHAR" or value.startswith('"')):
             value = _convert(t, value, _default(t), size)
         self._vars[key] = Variable(key, t, value, writable, size)

@@ -79,3 +79,10 @@ def test_console_script_reports_bad_input_in_one_line(
     assert res.returncode == code
     assert match in res.stderr and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(("port", "match"), [("99999", "outside 0-65535"), ("x", "not a port")])
+def test_console_script_refuses_a_bad_port(port: str, match: str) -> None:
+    res = subprocess.run([*_script(), "--port", port], capture_output=True, text=True, timeout=30)
+    assert res.returncode == 2
+    assert match in res.stderr and "Traceback" not in res.stderr

@@ -69,3 +69,12 @@ def test_bad_config_files(tmp_path, name, text, words):
 def test_missing_config_file(tmp_path):
     with pytest.raises(ConfigError, match="does not exist"):
         load_pipeline_config(tmp_path / "none.toml")
+
+
+@pytest.mark.parametrize("key", ["[filters.voxel]\nsize_m = 2", "[filters.mls]\nradius_m = 6",
+                                 "[filters.roi]\nmargin_m = 150"])
+def test_lengths_given_in_millimetres_are_refused(tmp_path, key):
+    p = tmp_path / "mm.toml"
+    p.write_text(key + "\n")
+    with pytest.raises(ConfigError, match="less than or equal"):
+        load_pipeline_config(p)
