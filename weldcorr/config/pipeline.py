@@ -91,7 +91,7 @@ class VoxelConfig(BaseModel):
     model_config = _STRICT
 
     enabled: bool = True
-    size_m: float = Field(default=0.002, gt=0.0, le=0.05)
+    size_m: float = Field(default=0.001, gt=0.0, le=0.05)
 
 
 class OutliersConfig(BaseModel):

@@ -47,15 +47,6 @@ class GlobalInitConfig(BaseModel):
 
     mode: GlobalMode = "fallback"
     voxel_m: float = Field(default=0.005, gt=0.0, description="down-sampling before features")
-    fit_max_incidence_deg: float = Field(
-        default=90.0, gt=0.0, le=90.0,
-        description="with a viewpoint, model points seen more obliquely take no part in the fit",
-    )
-    max_tangential_m: float | None = Field(
-        default=None, gt=0.0,
-        description="after the coarse level, pair only scene points within this distance of the "
-        "model point's normal line (at least the level's voxel; None = off)",
-    )
     normal_radius_m: float = Field(default=0.012, gt=0.0)
     fpfh_radius_m: float = Field(default=0.025, gt=0.0)
     max_correspondence_m: float = Field(default=0.0075, gt=0.0, description="RANSAC inlier")
@@ -94,17 +85,12 @@ class RegistrationConfig(BaseModel):
         default=0.01, ge=0.0, description="normalized eigenvalue below which a direction is weak"
     )
     normal_max_angle_deg: float = Field(
-        default=45.0, gt=0.0, le=90.0,
+        default=25.0, gt=0.0, le=90.0,
         description="after the coarse level, pair only points whose normals agree (90 = off)",
     )
     fit_max_incidence_deg: float = Field(
         default=90.0, gt=0.0, le=90.0,
         description="with a viewpoint, model points seen more obliquely take no part in the fit",
-    )
-    max_tangential_m: float | None = Field(
-        default=None, gt=0.0,
-        description="after the coarse level, pair only scene points within this distance of the "
-        "model point's normal line (at least the level's voxel; None = off)",
     )
     normal_radius_m: float = Field(default=0.008, gt=0.0, description="scene normal estimation")
     visibility_refine: bool = Field(

@@ -99,11 +99,6 @@ def _run_level(P, N, tree, Q, T, level: LevelConfig, cfg: RegistrationConfig, QN
         if QN is not None:  # pairs whose surfaces disagree in direction are not the same surface
             cos = np.abs(np.einsum("ij,ij->i", N @ T[:3, :3].T, QN[np.minimum(idx, len(Q) - 1)]))
             ok &= cos >= cfg_cos(cfg)
-            if cfg.max_tangential_m is not None:  # a partner beside the model point, not under
-                e = p - Q[np.minimum(idx, len(Q) - 1)]
-                en = np.einsum("ij,ij->i", N @ T[:3, :3].T, e)
-                tang2 = np.einsum("ij,ij->i", e, e) - en * en
-                ok &= tang2 <= max(cfg.max_tangential_m, level.voxel_m) ** 2
         if np.count_nonzero(ok) < 6:
             log.debug("level voxel=%.4f: only %d pairs", level.voxel_m, np.count_nonzero(ok))
             return T, it, False

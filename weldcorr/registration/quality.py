@@ -62,6 +62,7 @@ def constraint_of_fit(
         weak=weak,
         radius_m=radius,
         threshold=threshold,
+        n_points=len(p),
     )
 
 

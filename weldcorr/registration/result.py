@@ -37,6 +37,7 @@ class Constraint:
     weak: tuple[str, ...]
     radius_m: float
     threshold: float
+    n_points: int = 0  # matched model points the information matrix was built from
 
     @property
     def min_eigenvalue(self) -> float:
