@@ -78,11 +78,17 @@ def scene_specs(quick: bool, seed: int) -> list[dict]:
     return specs
 
 
-def pipeline_config(set_name: str):
-    """The default pipeline config; the ±150 mm set widens the ROI (it must hold the part)."""
+def pipeline_config(set_name: str, min_constraint: float | None = None):
+    """The default pipeline config; the ±150 mm set widens the ROI (it must hold the part).
+
+    ``min_constraint`` overrides the constraint gate (0 switches it off, for a threshold sweep).
+    """
     from weldcorr.config.pipeline import PipelineConfig
 
     cfg = PipelineConfig()
+    if min_constraint is not None:
+        cfg = cfg.model_copy(update={
+            "gates": cfg.gates.model_copy(update={"min_constraint": min_constraint})})
     if set_name == "global":
         filters = cfg.filters.model_copy(update={
             "roi": cfg.filters.roi.model_copy(update={"margin_m": 0.22})})
@@ -90,31 +96,7 @@ def pipeline_config(set_name: str):
     return cfg
 
 
-def _with_resample(part, scene, cfg):
-    """Make ``run_alignment`` pass ``align`` an exact ``resample`` hook (see docs/registration.md):
-    model samples visible from ``inv(C) @ T_base_camera``. Returns a function that undoes it."""
-    import weldcorr.registration as registration
-    from weldcorr.part_model import intrinsics_for
-
-    intrinsics = intrinsics_for(cfg.model.camera, scene.frames[0])
-    original = registration.align
-
-    def resample(C):
-        return part.samples(cfg.model, np.linalg.inv(C) @ scene.T_base_camera, intrinsics)
-
-    def align(*args, **kwargs):
-        kwargs.setdefault("resample", resample)
-        return original(*args, **kwargs)
-
-    registration.align = align
-
-    def undo():
-        registration.align = original
-
-    return undo
-
-
-def run_simulated(spec: dict, scenes_dir: Path, resample: bool = False) -> dict:
+def run_simulated(spec: dict, scenes_dir: Path, min_constraint: float | None = None) -> dict:
     from cad.mesh import load_mesh
     from cad.scene import load_scene, write_scene
     from weldcorr.part_model import PartModel
@@ -128,14 +110,12 @@ def run_simulated(spec: dict, scenes_dir: Path, resample: bool = False) -> dict:
     scene = load_scene(folder)
     part = PartModel.load(scene.model_path, units="mm")
     V = np.asarray(load_mesh(scene.model_path, "mm").vertices)
-    cfg = pipeline_config(spec["set"])
-    undo = _with_resample(part, scene, cfg) if resample else (lambda: None)
+    cfg = pipeline_config(spec["set"], min_constraint)
     run_alignment(part, scene.frames, scene.T_base_camera, cfg)  # warm the model-sample cache
     t0, c0 = time.perf_counter(), time.process_time()
     res = run_alignment(part, scene.frames, scene.T_base_camera, cfg)
     total_ms = (time.perf_counter() - t0) * 1e3
     cpu_ms = (time.process_time() - c0) * 1e3  # CPU time: less sensitive to a busy machine
-    undo()
     err = vertex_errors_mm(V, scene.C_true, res.correction)
     base_err = np.full(len(V), np.inf)
     if len(res.scene_points) >= 10:
@@ -155,6 +135,7 @@ def run_simulated(spec: dict, scenes_dir: Path, resample: bool = False) -> dict:
         "p2p_mean_mm": float(base_err.mean()), "p2p_max_mm": float(base_err.max()),
         "fitness": float(res.fitness), "rmse_mm": float(res.rmse_m * 1e3),
         "constraint_min": float(min(res.constraint)) if res.constraint else float("nan"),
+        "constraint": [float(v) for v in res.constraint],
         "weak": list(getattr(res, "weak", [])),
         "total_ms": total_ms, "cpu_ms": cpu_ms,
         "timings_ms": {k: float(v) for k, v in res.timings_ms.items()},
@@ -292,6 +273,28 @@ def summarize(rows: list[dict]) -> dict:
     return out
 
 
+SWEEP = (0.0, 1e-4, 5e-4, 1e-3, 2e-3, 5e-3, 1e-2, 2e-2)
+
+
+def constraint_sweep(rows: list[dict], thresholds=SWEEP) -> list[dict]:
+    """What each ``min_constraint`` would accept, from rows run with the constraint gate off.
+
+    Approximate: with the gate on, a weakly constrained local result triggers the global
+    search, which may end elsewhere; check the chosen threshold with a real run.
+    """
+    out = []
+    for t in thresholds:
+        acc = [r for r in rows if r["accepted"] and min(r["constraint"], default=-1.0) >= t]
+        out.append({
+            "min_constraint": t, "accepted": len(acc),
+            "accepted_max_le_1mm": sum(r["truth_present"] and r["max_mm"] <= 1.0 for r in acc),
+            "accepted_wrong_gt2mm": sum((not r["truth_present"]) or r["max_mm"] > WRONG_MM
+                                        for r in acc),
+            "accepted_pipe": sum(r["set"] == "weak" for r in acc),
+        })
+    return out
+
+
 def figure(rows: list[dict], real: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -335,8 +338,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results")
     ap.add_argument("--sets", default="local,global,weak,adversarial,real")
-    ap.add_argument("--resample", action="store_true",
-                    help="give align the exact visible-sample hook (what the pipeline should do)")
+    ap.add_argument("--min-constraint", type=float, default=None,
+                    help="override the constraint gate; 0 = off, and print a threshold sweep")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     scenes_dir = args.out / f"scenes_seed{args.seed}"
@@ -345,7 +348,7 @@ def main(argv: list[str] | None = None) -> int:
     for spec in scene_specs(args.quick, args.seed):
         if spec["set"] not in sets:
             continue
-        r = run_simulated(spec, scenes_dir, args.resample)
+        r = run_simulated(spec, scenes_dir, args.min_constraint)
         rows.append(r)
         flag = "ACC" if r["accepted"] else "rej"
         print(f"{r['name']:<28} {flag} mean {r['mean_mm']:7.3f} max {r['max_mm']:7.3f} mm "
@@ -357,9 +360,11 @@ def main(argv: list[str] | None = None) -> int:
     for r in real:
         print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()})
     summary = summarize(rows)
+    if args.min_constraint == 0.0:
+        summary["constraint_sweep"] = constraint_sweep(rows)
     print(json.dumps(summary, indent=1))
     (args.out / "pose_bench.json").write_text(json.dumps(
-        {"quick": args.quick, "seed": args.seed, "resample": args.resample, "summary": summary,
+        {"quick": args.quick, "seed": args.seed, "summary": summary,
          "scenes": rows, "real": real}, indent=1, default=float))
     figure(rows, real, args.out / "pose_bench.png")
     print(f"wrote {args.out / 'pose_bench.json'} and pose_bench.png")

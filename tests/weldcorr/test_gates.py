@@ -81,3 +81,45 @@ def test_non_finite_or_invalid_figures_fail_closed(kwargs, expected):
 
 def test_default_config_is_used_when_none_given():
     assert not evaluate(_result(fitness=0.1)).accepted
+
+
+def _plate_with_end_faces(n_face: int):
+    """A 200 x 200 mm plate whose in-plane position is held only by two 5 mm high end faces."""
+    from tests.weldcorr.registration.synthetic import plane_patch
+
+    pts, normals = plane_patch(3000, 1)
+    rng = np.random.default_rng(5)
+    t, z = rng.uniform(-0.1, 0.1, (2, n_face)), rng.uniform(0.0, 0.005, (2, n_face))
+    wall_x = np.column_stack([np.full(n_face, 0.1), t[0], z[0]])
+    wall_y = np.column_stack([t[1], np.full(n_face, 0.1), z[1]])
+    pts = np.vstack([pts, wall_x, wall_y])
+    normals = np.vstack([normals, np.tile([1.0, 0.0, 0.0], (n_face, 1)),
+                         np.tile([0.0, 1.0, 0.0], (n_face, 1))])
+    return pts, normals
+
+
+def _judged(pts, normals):
+    from weldcorr.config.registration import RegistrationConfig
+    from weldcorr.registration.quality import constraint_of_fit
+
+    c = constraint_of_fit(pts, normals, np.eye(4), np.ones(len(pts), bool),
+                          RegistrationConfig().weak_constraint)
+    return c, evaluate(_result(constraint=c), GatesConfig())
+
+
+def test_default_threshold_accepts_end_faces_with_half_a_percent_of_the_points():
+    # On the ±150 mm scenes a large yaw hides most end faces: normalized information 0.002-0.01
+    # along the part, errors below 1 mm. The default must accept that ...
+    c, verdict = _judged(*_plate_with_end_faces(15))
+    assert 0.001 < c.min_eigenvalue < 0.01
+    assert verdict.accepted, verdict.reasons
+
+
+def test_default_threshold_rejects_a_cylinder_about_its_axis():
+    # ... and still reject a surface that slides freely (the sample pipe).
+    from tests.weldcorr.registration.synthetic import cylinder_section
+
+    c, verdict = _judged(*cylinder_section(3000, 1))
+    assert not verdict.accepted
+    assert any("rotation about x" in r and "translation along x" in r for r in verdict.reasons)
+    assert set(c.weak) == {"rotation about x", "translation along x"}

@@ -20,6 +20,6 @@ class GatesConfig(BaseModel):
                                description="share of model points matched within tolerance")
     max_rmse_mm: float = Field(default=2.5, gt=0.0, description="inlier RMS distance")
     min_constraint: float = Field(
-        default=0.01, ge=0.0,
+        default=0.001, ge=0.0,
         description="least normalized information per direction (see docs/registration.md)",
     )

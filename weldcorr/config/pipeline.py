@@ -30,7 +30,9 @@ class FramesConfig(BaseModel):
     min_valid_frames: int = Field(
         default=3, ge=1, description="returns a pixel needs (capped at the number of frames)"
     )
-    voxel_m: float = Field(default=0.002, gt=0.0, le=0.05, description="voxel of the unorganized median")
+    voxel_m: float = Field(
+        default=0.002, gt=0.0, le=0.05, description="voxel of the unorganized median"
+    )
 
 
 class EdgesConfig(BaseModel):
@@ -43,7 +45,9 @@ class EdgesConfig(BaseModel):
     model_config = _STRICT
 
     enabled: bool = True
-    abs_m: float = Field(default=0.01, ge=0.0, le=0.5, description="range jump to a neighbour (0: off)")
+    abs_m: float = Field(
+        default=0.01, ge=0.0, le=0.5, description="range jump to a neighbour (0: off)"
+    )
     rel: float = Field(default=0.02, ge=0.0, description="... or this share of the range")
     veil_angle_deg: float = Field(
         default=10.0, ge=0.0, lt=90.0, description="line to a neighbour this close to the ray"
@@ -62,7 +66,8 @@ class RoiConfig(BaseModel):
 
     enabled: bool = True
     margin_m: float = Field(
-        default=0.15, ge=0.0, le=1.0, description="grow the box by this; >= the largest expected shift"
+        default=0.15, ge=0.0, le=1.0,
+        description="grow the box by this; >= the largest expected shift"
     )
 
 
@@ -72,7 +77,9 @@ class PlaneConfig(BaseModel):
     model_config = _STRICT
 
     enabled: bool = True
-    distance_m: float = Field(default=0.0025, gt=0.0, le=0.05, description="inlier band; removed below it")
+    distance_m: float = Field(
+        default=0.0025, gt=0.0, le=0.05, description="inlier band; removed below it"
+    )
     iterations: int = Field(default=200, ge=10)
     normal: tuple[float, float, float] | None = Field(
         default=(0.0, 0.0, 1.0), description="expected support normal in base (None: any)"
@@ -125,7 +132,9 @@ class ClustersConfig(BaseModel):
     eps_m: float = Field(default=0.006, gt=0.0, le=0.1)
     min_points: int = Field(default=8, ge=1)
     min_cluster_points: int = Field(default=30, ge=1)
-    touch_margin_m: float = Field(default=0.02, ge=0.0, le=0.5, description="grow the nominal box by this")
+    touch_margin_m: float = Field(
+        default=0.02, ge=0.0, le=0.5, description="grow the nominal box by this"
+    )
 
 
 class FiltersConfig(BaseModel):

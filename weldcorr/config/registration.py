@@ -82,14 +82,14 @@ class RegistrationConfig(BaseModel):
         description="with a viewpoint, fitness ignores model points seen more obliquely",
     )
     weak_constraint: float = Field(
-        default=0.01, ge=0.0, description="normalized eigenvalue below which a direction is weak"
+        default=0.001, ge=0.0, description="normalized eigenvalue below which a direction is weak"
     )
     normal_max_angle_deg: float = Field(
         default=25.0, gt=0.0, le=90.0,
         description="after the coarse level, pair only points whose normals agree (90 = off)",
     )
     fit_max_incidence_deg: float = Field(
-        default=90.0, gt=0.0, le=90.0,
+        default=80.0, gt=0.0, le=90.0,
         description="with a viewpoint, model points seen more obliquely take no part in the fit",
     )
     normal_radius_m: float = Field(default=0.008, gt=0.0, description="scene normal estimation")
