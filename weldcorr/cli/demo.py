@@ -10,19 +10,13 @@ from __future__ import annotations
 import argparse
 import contextlib
 import secrets
-import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
+from weldcorr.cli.serve import say
 from weldcorr.errors import ControllerError, InputError, WeldcorrError
-
-
-def say(text: str) -> None:
-    """One line of the command's output on stdout (flushed: the user watches it live)."""
-    sys.stdout.write(text + "\n")
-    sys.stdout.flush()
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
