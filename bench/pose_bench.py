@@ -8,6 +8,7 @@ the model's vertices moved by the true and by the estimated correction.
 
     .venv/bin/python bench/pose_bench.py --quick     # a few scenes per set, ~1-2 min
     .venv/bin/python bench/pose_bench.py             # the full run
+    .venv/bin/python bench/pose_bench.py --sets local --registration '{"surface_refine": false}'
 
 Writes bench/results/pose_bench.json and pose_bench.png, and prints a summary table.
 """
@@ -78,14 +79,24 @@ def scene_specs(quick: bool, seed: int) -> list[dict]:
     return specs
 
 
+#: Registration settings to override (``--registration '{"surface_refine": false}'``).
+REGISTRATION_OVERRIDES: dict = {}
+
+
 def pipeline_config(set_name: str, min_constraint: float | None = None):
     """The default pipeline config; the ±150 mm set widens the ROI (it must hold the part).
 
-    ``min_constraint`` overrides the constraint gate (0 switches it off, for a threshold sweep).
+    ``min_constraint`` overrides the constraint gate (0 switches it off, for a threshold sweep);
+    ``REGISTRATION_OVERRIDES`` (from ``--registration``) the registration settings.
     """
     from weldcorr.config.pipeline import PipelineConfig
+    from weldcorr.config.registration import RegistrationConfig
 
     cfg = PipelineConfig()
+    if REGISTRATION_OVERRIDES:
+        reg = RegistrationConfig.model_validate(
+            dict(cfg.registration.model_dump(), **REGISTRATION_OVERRIDES))
+        cfg = cfg.model_copy(update={"registration": reg})
     if min_constraint is not None:
         cfg = cfg.model_copy(update={
             "gates": cfg.gates.model_copy(update={"min_constraint": min_constraint})})
@@ -340,7 +351,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sets", default="local,global,weak,adversarial,real")
     ap.add_argument("--min-constraint", type=float, default=None,
                     help="override the constraint gate; 0 = off, and print a threshold sweep")
+    ap.add_argument("--registration", default="",
+                    help="JSON object of registration settings to override, for experiments")
     args = ap.parse_args(argv)
+    if args.registration:
+        REGISTRATION_OVERRIDES.update(json.loads(args.registration))
     args.out.mkdir(parents=True, exist_ok=True)
     scenes_dir = args.out / f"scenes_seed{args.seed}"
     sets = set(args.sets.split(","))

@@ -241,7 +241,7 @@ def run_alignment(
             def resample(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
                 return part.samples_at(C, cfg.model, T_bc, intrinsics)
         reg = align(model_pts, model_nrm, pts, cfg.registration, accept=accept,
-                    viewpoint=viewpoint, resample=resample)
+                    viewpoint=viewpoint, resample=resample, mesh=part.mesh)
     with timer.stage("gates"):
         verdict = gates.evaluate(reg, cfg.gates)
     for key, value in reg.timings_ms.items():

@@ -99,6 +99,43 @@ class RegistrationConfig(BaseModel):
     )
     visibility_resolution_rad: float = Field(default=0.006, gt=0.0)
     visibility_margin_m: float = Field(default=0.03, gt=0.0)
+    resample_min_hidden: float = Field(
+        default=0.02, ge=0.0, le=1.0,
+        description="with a resample hook, draw model samples afresh at the found pose when "
+        "more than this share of the nominal ones is hidden (0 = always)",
+    )
+    resample_rounds: int = Field(
+        default=1, ge=1, le=5, description="re-sample / refine rounds (stop when the pose settles)"
+    )
+    resample_settle_m: float = Field(
+        default=2e-5, gt=0.0, description="resampling ends when no sample moves more than this"
+    )
+    surface_refine: bool = Field(
+        default=True,
+        description="with a mesh, finish with a scene-to-mesh point-to-plane refinement",
+    )
+    surface_max_change_m: float = Field(
+        default=0.002, gt=0.0,
+        description="a surface refinement that moves a model sample farther is discarded",
+    )
+    surface_min_information: float = Field(
+        default=0.001, ge=0.0,
+        description="surface refinement leaves directions with less normalized information",
+    )
+    surface_max_incidence_deg: float = Field(
+        default=80.0, gt=0.0, le=90.0,
+        description="with a viewpoint, scene points on faces seen more obliquely are left out",
+    )
+    surface_max_distance_m: float = Field(
+        default=0.004, gt=0.0, description="scene points farther from the surface are no pair"
+    )
+    surface_max_tangential_m: float = Field(
+        default=0.0005, ge=0.0,
+        description="a scene point must project onto a face: closest point off its normal line "
+        "by less than this (beyond an edge it would pull the edge)",
+    )
+    surface_kernel_scale_m: float = Field(default=0.004, gt=0.0, description="Tukey scale")
+    surface_iterations: int = Field(default=20, ge=1, le=200)
     centroid_start: bool = Field(
         default=True, description="also start the coarse level with the centroids matched"
     )

@@ -16,6 +16,7 @@ from weldcorr.registration.global_init import global_candidates
 from weldcorr.registration.native import LocalFit, register_native
 from weldcorr.registration.quality import constraint_of_fit, fitness_rmse
 from weldcorr.registration.result import Constraint, RegistrationResult
+from weldcorr.registration.surface import MeshSurface, refine_to_surface
 from weldcorr.registration.visibility import visible_mask
 
 log = logging.getLogger(__name__)
@@ -80,28 +81,65 @@ def _refine_visible(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint,
                     resample: Resample | None = None):
     """Model samples still visible at the found pose, and the fine levels re-run with them.
 
-    With ``resample`` the samples are drawn afresh for the found pose (exact, from the mesh);
-    otherwise the point z-buffer drops the hidden ones. Returns (fit, P, N); unchanged when
-    nothing is hidden (over 98 % of the samples kept).
+    With ``resample`` the samples are drawn afresh for the found pose (exact, from the mesh),
+    when more than ``cfg.resample_min_hidden`` of the nominal ones are hidden there, for up to
+    ``cfg.resample_rounds`` rounds (ending early once the pose settles); otherwise the point
+    z-buffer drops the hidden ones. Returns (fit, P, N); unchanged when nothing is hidden (over
+    98 % of the samples kept) and no resampling is due.
     """
     if viewpoint is None or not cfg.visibility_refine or not np.isfinite(fit.T).all():
         return fit, P, N
     moved = P @ fit.T[:3, :3].T + fit.T[:3, 3]
     keep = visible_mask(moved, N @ fit.T[:3, :3].T, viewpoint, cfg.visibility_resolution_rad,
                         cfg.visibility_margin_m)
-    if np.count_nonzero(keep) >= 0.98 * len(P) or np.count_nonzero(keep) < 10:
+    hidden = 1.0 - np.count_nonzero(keep) / len(P)
+    use_resample = resample is not None and hidden > cfg.resample_min_hidden
+    if not use_resample and (hidden <= 0.02 or np.count_nonzero(keep) < 10):
         return fit, P, N
-    P2, N2 = P[keep], N[keep]
-    if resample is not None:
-        P2, N2, _ = _validated(*resample(fit.T), P2)
-        if len(P2) > cfg.max_model_points:
-            pick = np.random.default_rng(1).choice(len(P2), cfg.max_model_points, replace=False)
-            P2, N2 = P2[pick], N2[pick]
     fine = cfg.model_copy(update={"schedule": cfg.schedule[-2:], "centroid_start": False})
-    refit = register_native(P2, N2, Q, fine, fit.T, viewpoint)
-    log.debug("visibility refine (%s): %d samples, %d of %d kept by the z-buffer",
-              "resampled" if resample else "z-buffer", len(P2), np.count_nonzero(keep), len(P))
-    return LocalFit(refit.T, fit.iterations + refit.iterations, refit.converged), P2, N2
+    rounds = cfg.resample_rounds if use_resample else 1
+    P2, N2 = P[keep], N[keep]
+    for k in range(rounds):
+        if use_resample:
+            P2, N2, _ = _validated(*resample(fit.T), Q)
+            if len(P2) > cfg.max_model_points:
+                pick = np.random.default_rng(1).choice(len(P2), cfg.max_model_points,
+                                                       replace=False)
+                P2, N2 = P2[pick], N2[pick]
+        refit = register_native(P2, N2, Q, fine if k == 0 else _finest(fine), fit.T, viewpoint)
+        step = _step_size(fit.T, refit.T, P2)
+        fit = LocalFit(refit.T, fit.iterations + refit.iterations, refit.converged)
+        log.debug("visibility refine round %d (%s): %d samples, %.1f %% hidden, step %.3f mm",
+                  k, "resampled" if use_resample else "z-buffer", len(P2), 100 * hidden,
+                  step * 1e3)
+        if step < cfg.resample_settle_m:
+            break
+    return fit, P2, N2
+
+
+def _finest(cfg: RegistrationConfig) -> RegistrationConfig:
+    return cfg.model_copy(update={"schedule": cfg.schedule[-1:]})
+
+
+def _step_size(T_a: np.ndarray, T_b: np.ndarray, P: np.ndarray) -> float:
+    """Largest displacement (m) of the points P between poses T_a and T_b."""
+    D = T_b @ np.linalg.inv(T_a)
+    moved = P @ T_a[:3, :3].T + T_a[:3, 3]
+    return float(np.max(np.linalg.norm(moved @ (D[:3, :3] - np.eye(3)).T + D[:3, 3], axis=1)))
+
+
+def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample, surface):
+    """Visibility refinement, then (with a mesh and ``cfg.surface_refine``) the mesh step."""
+    fit, P, N = _refine_visible(fit, P, N, Q, cfg, viewpoint, resample)
+    if surface is not None and cfg.surface_refine and np.isfinite(fit.T).all():
+        T, its, conv = refine_to_surface(surface, Q, fit.T, cfg, viewpoint)
+        moved = _step_size(fit.T, T, P)
+        if np.isfinite(T).all() and moved <= cfg.surface_max_change_m:
+            fit = LocalFit(T, fit.iterations + its, conv)
+        else:  # a polish that moves the part this far found no better fit: keep the ICP's
+            log.info("surface refinement moved the model %.2f mm (> %.2f mm): not used",
+                        moved * 1e3, cfg.surface_max_change_m * 1e3)
+    return fit, P, N
 
 
 def _finish(fit: LocalFit, P, N, tree, cfg, method, used_global, timings,
@@ -151,6 +189,7 @@ def align(
     *,
     viewpoint: np.ndarray | None = None,
     resample: Resample | None = None,
+    mesh=None,
 ) -> RegistrationResult:
     """Find the correction C (4x4, base frame, metres; measured = C . nominal) of a part.
 
@@ -165,7 +204,10 @@ def align(
     final refinement, and leaves unmeasurable points out of fitness and RMSE. ``resample(C)``
     (optional) returns model samples visible when the part is at C (for a mesh: the nominal
     samples seen from the camera ``inv(C) @ T_base_camera``); it replaces the z-buffer in that
-    refinement and is called only when the found pose hides part of the nominal samples.
+    refinement and is called when the found pose hides part of the nominal samples (see
+    ``cfg.resample_min_hidden``). ``mesh`` (optional; trimesh-like with ``vertices``/``faces``,
+    metres, nominal pose, base frame) enables the final scene-to-surface refinement
+    (``cfg.surface_refine``).
     Raises ``InputError`` for malformed input.
     """
     cfg = config or RegistrationConfig()
@@ -183,8 +225,9 @@ def align(
                                   cfg.backend, 0, False, {}, False, P.mean(axis=0))
     t0 = time.perf_counter()
     tree = cKDTree(Q)
-    fit, Pv, Nv = _refine_visible(_local(P, N, Q, cfg, T0, viewpoint), P, N, Q, cfg, viewpoint,
-                                  resample)
+    surface = None if mesh is None or not cfg.surface_refine else MeshSurface.of(mesh)
+    fit, Pv, Nv = _polish(_local(P, N, Q, cfg, T0, viewpoint), P, N, Q, cfg, viewpoint,
+                          resample, surface)
     t1 = time.perf_counter()
     best = _finish(fit, Pv, Nv, tree, cfg, cfg.backend, False, {"local": (t1 - t0) * 1e3},
                    viewpoint)
@@ -202,8 +245,8 @@ def align(
              best.fitness, len(candidates), (t3 - t2) * 1e3)
     for T_g in candidates:
         t4 = time.perf_counter()
-        fit, Pv, Nv = _refine_visible(_local(P, N, Q, cfg, T_g, viewpoint), P, N, Q, cfg,
-                                      viewpoint, resample)
+        fit, Pv, Nv = _polish(_local(P, N, Q, cfg, T_g, viewpoint), P, N, Q, cfg,
+                              viewpoint, resample, surface)
         timings = dict(best.timings_ms, **{"global": (t3 - t2) * 1e3},
                        refine=(time.perf_counter() - t4) * 1e3)
         cand = _finish(fit, Pv, Nv, tree, cfg, f"global+{cfg.backend}", True, timings,

@@ -1,0 +1,170 @@
+"""Final refinement against the CAD surface itself: scene points to the moved mesh.
+
+The model samples are drawn as seen at one pose and are sparse, so a model-to-scene fit carries
+their sampling and visibility. Here each filtered scene point near the part is paired with its
+exact closest point on the mesh (Open3D ``RaycastingScene.compute_closest_points``) and the
+robust point-to-plane distance to that triangle is minimized (Levenberg-Marquardt, the same
+step as ``native``). Pairs are kept only where the scene point projects onto the inside of a
+face (not beyond an edge), the face turns towards the camera at the current pose and is not
+seen at grazing incidence, and the scene normal agrees with the face's.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from weldcorr.config.registration import RegistrationConfig
+from weldcorr.registration import kernels
+from weldcorr.registration.geometry import translation, twist_to_matrix
+from weldcorr.registration.native import _normal_equations, _residuals, scene_normals
+
+log = logging.getLogger(__name__)
+
+
+class MeshSurface:
+    """A triangle mesh (metres, nominal pose, base frame) ready for closest-point queries."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
+        import open3d as o3d
+
+        V = np.asarray(vertices, dtype=np.float64)
+        self.centre = V.mean(axis=0)  # queries in a centred frame keep float32 precise
+        mesh = o3d.t.geometry.TriangleMesh()
+        mesh.vertex.positions = o3d.core.Tensor((V - self.centre).astype(np.float32))
+        mesh.triangle.indices = o3d.core.Tensor(np.asarray(faces, dtype=np.int32))
+        self._scene = o3d.t.geometry.RaycastingScene()
+        self._scene.add_triangles(mesh)
+
+    @classmethod
+    def of(cls, mesh) -> MeshSurface:
+        """From a ``MeshSurface``, a trimesh-like object (``.vertices``, ``.faces``) or a
+        (vertices, faces) pair."""
+        if isinstance(mesh, MeshSurface):
+            return mesh
+        if hasattr(mesh, "vertices") and hasattr(mesh, "faces"):
+            return cls(mesh.vertices, mesh.faces)
+        vertices, faces = mesh
+        return cls(vertices, faces)
+
+    def closest(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Closest surface points and their face normals (unit), for (N, 3) nominal-frame pts."""
+        import open3d as o3d
+
+        q = o3d.core.Tensor((pts - self.centre).astype(np.float32))
+        ans = self._scene.compute_closest_points(q)
+        c = ans["points"].numpy().astype(np.float64) + self.centre
+        n = ans["primitive_normals"].numpy().astype(np.float64)
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+        return c, n
+
+
+def _pairs(surface: MeshSurface, Q, QN, T, cfg: RegistrationConfig, viewpoint):
+    """Mesh points, face normals (nominal frame) and indices of the scene points they pair with."""
+    R, t = T[:3, :3], T[:3, 3]
+    q_nom = (Q - t) @ R  # the scene seen in the part's nominal frame
+    c, n = surface.closest(q_nom)
+    d = q_nom - c
+    along = np.einsum("ij,ij->i", d, n)
+    ok = np.abs(along) < cfg.surface_max_distance_m
+    ok &= np.linalg.norm(d - along[:, None] * n, axis=1) < cfg.surface_max_tangential_m
+    if viewpoint is not None:  # faces turned to the camera, not grazing
+        ray = viewpoint - Q
+        nw = n @ R.T
+        cos = np.einsum("ij,ij->i", nw, ray) / np.linalg.norm(ray, axis=1)
+        ok &= cos > np.cos(np.radians(cfg.surface_max_incidence_deg))
+    if QN is not None:
+        ok &= np.abs(np.einsum("ij,ij->i", n @ R.T, QN)) >= np.cos(
+            np.radians(cfg.normal_max_angle_deg))
+    idx = np.flatnonzero(ok)
+    return c[idx], n[idx], idx
+
+
+#: Largest step per iteration (rad, m): a polish, not a search. A surface that leaves one
+#: direction free (a plate turned about its normal) gives no restoring force there.
+MAX_STEP_RAD, MAX_STEP_M = 0.005, 0.001
+
+
+def _clamped(delta: np.ndarray, cfg: RegistrationConfig) -> np.ndarray:
+    scale = min(1.0, MAX_STEP_RAD / max(float(np.linalg.norm(delta[:3])), 1e-15),
+                MAX_STEP_M / max(float(np.linalg.norm(delta[3:])), 1e-15))
+    return delta * scale
+
+
+def _without_weak(H, g, P, n_used, min_information):
+    """H and g with the weakly held directions removed (no step there).
+
+    Rotations are scaled by the radius of gyration of the paired points, and the eigenvalues
+    divided by the number of pairs (as in ``quality.constraint_of_fit``): a direction below
+    ``min_information`` is held only by outliers and clutter and keeps the ICP's value.
+    """
+    rg = max(float(np.sqrt(np.mean(np.sum((P - P.mean(axis=0)) ** 2, axis=1)))), 1e-6)
+    D = np.diag([1.0 / rg] * 3 + [1.0] * 3)
+    w, U = np.linalg.eigh(D @ H @ D / max(n_used, 1))
+    strong = U[:, w >= min_information]
+    proj = D @ strong @ strong.T @ np.linalg.inv(D)  # projector in the unscaled coordinates
+    weak = np.eye(6) - proj
+    return proj.T @ H @ proj + weak.T @ weak * float(np.trace(H)), proj.T @ g
+
+
+def refine_to_surface(
+    surface: MeshSurface,
+    scene_pts: np.ndarray,
+    T_init: np.ndarray,
+    cfg: RegistrationConfig,
+    viewpoint: np.ndarray | None = None,
+) -> tuple[np.ndarray, int, bool]:
+    """Refine the correction T (4x4, base frame) by scene-to-mesh point-to-plane LM.
+
+    Returns (T, iterations, converged). Scene points farther than the coarse radius from the
+    surface at ``T_init`` are dropped once; pairs are rebuilt every iteration.
+    """
+    T = np.asarray(T_init, dtype=float)
+    R, t = T[:3, :3], T[:3, 3]
+    c0, _ = surface.closest((scene_pts - t) @ R)
+    near = np.linalg.norm((scene_pts - t) @ R - c0, axis=1) < 2.0 * cfg.surface_max_distance_m
+    Qw = scene_pts[near]
+    if len(Qw) < 20:
+        return T, 0, False
+    QN = None
+    if cfg.normal_max_angle_deg < 90.0:
+        QN = scene_normals(Qw, cfg.normal_radius_m)
+    # Centred frame (as in ``native``): rotation and translation steps well conditioned.
+    centre = surface.centre
+    S, S_inv = translation(-centre), translation(centre)
+    Tc = S @ T @ S_inv
+    view = None if viewpoint is None else np.asarray(viewpoint, dtype=float)
+    kind, k = cfg.kernel, cfg.surface_kernel_scale_m
+    lam = cfg.lm_initial_lambda
+    it = 0
+    for it in range(1, cfg.surface_iterations + 1):
+        Tw = S_inv @ Tc @ S
+        c, n, idx = _pairs(surface, Qw, QN, Tw, cfg, view)
+        if len(idx) < 20:
+            return Tw, it, False
+        P, q = c - centre, Qw[idx] - centre
+        p, nr, r, e = _residuals(P, n, q, Tc, 0.0)
+        H, g, used = _normal_equations(p, nr, q, r, e, kind, k, 0.0)
+        if used < 6:
+            return Tw, it, False
+        H, g = _without_weak(H, g, P, used, cfg.surface_min_information)
+        base = kernels.cost(kind, r, k)
+        diag = np.diag(np.diag(H)) + 1e-12 * np.eye(6)
+        for _ in range(10):
+            delta = _clamped(-np.linalg.solve(H + lam * diag, g), cfg)
+            T_new = twist_to_matrix(delta) @ Tc
+            _, _, r_new, _ = _residuals(P, n, q, T_new, 0.0)
+            if kernels.cost(kind, r_new, k) <= base:
+                lam = max(lam / 3.0, 1e-9)
+                break
+            lam = max(lam * 5.0, 1e-6)
+        else:
+            return S_inv @ Tc @ S, it, True
+        Tc = T_new
+        if (np.linalg.norm(delta[3:]) < cfg.translation_epsilon_m
+                and np.linalg.norm(delta[:3]) < cfg.rotation_epsilon_rad):
+            break
+    log.debug("surface refinement: %d scene points near the part, %d iterations", len(Qw), it)
+    return S_inv @ Tc @ S, it, True
+
