@@ -89,7 +89,7 @@ class VariableMap(_Section):
 
     @model_validator(mode="after")
     def _distinct(self) -> VariableMap:
-        names = self.names()
+        names = [n.upper() for n in self.names()]  # KRL names are case-insensitive
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ValueError(f"variable names must be distinct, repeated: {', '.join(dup)}")

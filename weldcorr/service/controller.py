@@ -54,6 +54,10 @@ class ControllerLink:
         self.variables = cfg.variables.to_kvp()
         self.status = ControllerStatus()
         self._probe_lock = asyncio.Lock()
+        # One correction write at a time: two interleaved valid-flag protocols (separate
+        # connections) would both read the same CORR_SEQ and one could set the flag over the
+        # other's values.
+        self._send_lock = asyncio.Lock()
 
     @property
     def address(self) -> str:
@@ -96,12 +100,18 @@ class ControllerLink:
         Never raises for controller failures: the outcome says what happened, so the caller can
         record it before answering.
         """
-        from kvp_client.correction import Correction, write_correction
-        from kvp_client.errors import CorrectionError, KvpError
+        from kvp_client.correction import Correction
 
         mode = self.cfg.variables.mode
         correction = Correction(x_mm=kuka["x"], y_mm=kuka["y"], z_mm=kuka["z"],
                                 a_deg=kuka["a"], b_deg=kuka["b"], c_deg=kuka["c"])
+        async with self._send_lock:
+            return await self._send(correction, mode)
+
+    async def _send(self, correction: Any, mode: str) -> SendOutcome:
+        from kvp_client.correction import write_correction
+        from kvp_client.errors import CorrectionError, KvpError
+
         client = self._client(self.cfg.timeout_s, self.cfg.connect_timeout_s)
         # write_correction makes at most ~16 requests; bound the whole of it as well.
         deadline = self.cfg.connect_timeout_s + 20 * self.cfg.timeout_s

@@ -59,6 +59,7 @@ class CellRuntime:
         self._worker.submit(self._warm_up)
         self._results: dict[int, Any] = {}  # alignment results whose picture is not drawn yet
         self._busy: list[tuple[str, float]] = []
+        self._send_lock = asyncio.Lock()  # checks, claim and write of one send at a time
 
     def close(self) -> None:
         self._worker.shutdown(wait=True, cancel_futures=True)
@@ -255,7 +256,17 @@ class CellRuntime:
                                 "sent once: capture and align again")
         if row["send_state"] == "sending":
             raise ConflictError(f"alignment {aid} is being sent right now")
+        async with self._send_lock:
+            return await self._send_locked(who, aid, row)
+
+    async def _send_locked(self, who: Principal, aid: int, row: dict[str, Any]) -> dict[str, Any]:
         cap = self.capture_row(row["capture_id"])
+        last = self.store.last_sent()
+        if last is not None and last["capture_id"] > cap["id"]:
+            raise ConflictError(f"alignment {aid} is from capture {cap['id']}, older than capture "
+                                f"{last['capture_id']} whose correction was sent (send "
+                                f"{last['id']}, CORR_SEQ {last['seq']}); an older correction "
+                                "never replaces a newer one: capture and align again")
         age = time.time() - cap["created_at"]
         limit = self.cfg.api.max_capture_age_s
         if age > limit:

@@ -120,6 +120,8 @@ def test_toml_syntax_error_names_the_file(tmp_path):
 def test_duplicate_variables_and_tokens_are_refused():
     with pytest.raises(ConfigError, match="distinct"):
         load_cell_config(None, controller={"variables": {"x": "CORR_SEQ"}})
+    with pytest.raises(ConfigError, match="distinct"):  # KRL names ignore case
+        load_cell_config(None, controller={"variables": {"x": "corr_valid"}})
     tok = {"token": TOKEN, "role": "viewer"}
     with pytest.raises(ConfigError, match="unique"):
         load_cell_config(None, api={"tokens": [{"name": "a", **tok}, {"name": "a", **tok}]})
