@@ -113,7 +113,7 @@ class ControllerLink:
         from kvp_client.errors import CorrectionError, KvpError
 
         client = self._client(self.cfg.timeout_s, self.cfg.connect_timeout_s)
-        # write_correction makes at most ~16 requests; bound the whole of it as well.
+        # write_correction makes at most 19 requests (reals mode); bound the whole of it as well.
         deadline = self.cfg.connect_timeout_s + 20 * self.cfg.timeout_s
         stage, limit = "connect", self.cfg.connect_timeout_s * 3 + 0.5
         try:
@@ -149,6 +149,9 @@ def controller_error(outcome: SendOutcome, address: str, alignment_id: int) -> C
     parts.append(outcome.error or "unknown error")
     if outcome.step == "connect":
         parts.append("nothing was written; the robot has no new valid correction")
+    elif outcome.step == "write_correction":  # the overall deadline cut the handshake off
+        parts.append("the handshake was cut off by its overall deadline and the valid flag was "
+                     "cleared best effort only: check the valid flag on the controller")
     else:
         parts.append("the valid flag was left cleared; the robot has no new valid correction")
     return ControllerError("; ".join(parts))
