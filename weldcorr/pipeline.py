@@ -33,7 +33,7 @@ log = logging.getLogger(__name__)
 
 Progress = Callable[[str], None]
 
-__all__ = ["AlignmentResult", "PartModel", "run_alignment", "scene_points"]
+__all__ = ["AlignmentResult", "PartModel", "run_alignment"]
 
 
 def _num(x: float) -> float | None:
@@ -120,17 +120,6 @@ class _Timer:
             yield
         finally:
             self.ms[name] = (time.perf_counter() - t0) * 1e3
-
-
-def scene_points(
-    frames: Sequence[np.ndarray], T_base_camera: np.ndarray | None, config: PipelineConfig
-) -> np.ndarray:
-    """Median of the frames as (N, 3) finite points in the base frame (no filtering)."""
-    combined = fr.combine_frames(frames, config.frames.min_valid_frames, config.frames.voxel_m)
-    pts = fr.finite_points(combined)
-    if T_base_camera is not None:
-        pts = transform_points(np.asarray(T_base_camera, dtype=np.float64), pts)
-    return pts
 
 
 def transform_points(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
