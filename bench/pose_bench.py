@@ -73,6 +73,13 @@ def scene_specs(quick: bool, seed: int) -> list[dict]:
                            ("tframe", {"occlusion": 0.5})):
             specs.append({"set": "adversarial", "part": part, "opts": opts,
                           "C": random_displacement(rng, 0.05, math.radians(15))})
+    # More ±150 mm / ±45° scenes from their own random stream, for "never accept a wrong
+    # result" (appended, so the scenes above keep their names and seeds).
+    stress_rng = np.random.default_rng(seed + 100)
+    for _ in range(4 if quick else 20):
+        for part in ("bracket", "tframe"):
+            specs.append({"set": "stress", "part": part,
+                          "C": random_displacement(stress_rng, 0.15, math.radians(45))})
     for i, s in enumerate(specs):
         s["name"] = f"{i:03d}_{s['set']}_{s['part']}"
         s["seed"] = seed * 1000 + i
@@ -81,18 +88,29 @@ def scene_specs(quick: bool, seed: int) -> list[dict]:
 
 #: Registration settings to override (``--registration '{"surface_refine": false}'``).
 REGISTRATION_OVERRIDES: dict = {}
+#: Any pipeline settings to override, nested (``--pipeline '{"frames": {"min_valid_frames": 2}}'``).
+PIPELINE_OVERRIDES: dict = {}
+
+
+def _merged(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merged(base[key], value) if isinstance(value, dict) and isinstance(
+            base.get(key), dict) else value
+    return out
 
 
 def pipeline_config(set_name: str, min_constraint: float | None = None):
     """The default pipeline config; the ±150 mm set widens the ROI (it must hold the part).
 
     ``min_constraint`` overrides the constraint gate (0 switches it off, for a threshold sweep);
-    ``REGISTRATION_OVERRIDES`` (from ``--registration``) the registration settings.
+    ``REGISTRATION_OVERRIDES`` (from ``--registration``) the registration settings and
+    ``PIPELINE_OVERRIDES`` (``--pipeline``) any others.
     """
     from weldcorr.config.pipeline import PipelineConfig
     from weldcorr.config.registration import RegistrationConfig
 
-    cfg = PipelineConfig()
+    cfg = PipelineConfig.model_validate(_merged(PipelineConfig().model_dump(), PIPELINE_OVERRIDES))
     if REGISTRATION_OVERRIDES:
         reg = RegistrationConfig.model_validate(
             dict(cfg.registration.model_dump(), **REGISTRATION_OVERRIDES))
@@ -100,7 +118,7 @@ def pipeline_config(set_name: str, min_constraint: float | None = None):
     if min_constraint is not None:
         cfg = cfg.model_copy(update={
             "gates": cfg.gates.model_copy(update={"min_constraint": min_constraint})})
-    if set_name == "global":
+    if set_name in ("global", "stress"):
         filters = cfg.filters.model_copy(update={
             "roi": cfg.filters.roi.model_copy(update={"margin_m": 0.22})})
         cfg = cfg.model_copy(update={"filters": filters})
@@ -253,7 +271,7 @@ def _fitness(P, S, T, tol):
 
 def summarize(rows: list[dict]) -> dict:
     out: dict = {}
-    for set_name in ("local", "global", "weak", "adversarial"):
+    for set_name in ("local", "global", "stress", "weak", "adversarial"):
         rs = [r for r in rows if r["set"] == set_name]
         if not rs:
             continue
@@ -313,8 +331,8 @@ def figure(rows: list[dict], real: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
-    colours = {"local": "tab:blue", "global": "tab:orange", "weak": "tab:purple",
-               "adversarial": "tab:red"}
+    colours = {"local": "tab:blue", "global": "tab:orange", "stress": "tab:olive",
+               "weak": "tab:purple", "adversarial": "tab:red"}
     ax = axes[0]
     for r in rows:
         if not r["truth_present"]:
@@ -348,12 +366,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="a few scenes per set")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results")
-    ap.add_argument("--sets", default="local,global,weak,adversarial,real")
+    ap.add_argument("--sets", default="local,global,weak,adversarial,real",
+                    help="comma-separated: local, global, stress (40 more +-150 mm scenes), "
+                    "weak, adversarial, real")
     ap.add_argument("--min-constraint", type=float, default=None,
                     help="override the constraint gate; 0 = off, and print a threshold sweep")
     ap.add_argument("--registration", default="",
                     help="JSON object of registration settings to override, for experiments")
+    ap.add_argument("--pipeline", default="",
+                    help="JSON object of pipeline settings to override (nested), for experiments")
     args = ap.parse_args(argv)
+    if args.pipeline:
+        PIPELINE_OVERRIDES.update(json.loads(args.pipeline))
     if args.registration:
         REGISTRATION_OVERRIDES.update(json.loads(args.registration))
     args.out.mkdir(parents=True, exist_ok=True)

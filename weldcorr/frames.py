@@ -225,6 +225,35 @@ def combine_frames(
     return median_voxel(frames, voxel_m, need)
 
 
+def consistent_mean(frames: Sequence[np.ndarray], median: np.ndarray,
+                    max_deviation_m: float, pixels: np.ndarray | None = None) -> np.ndarray:
+    """Per-pixel mean of the frames whose depth lies within ``max_deviation_m`` of ``median``.
+
+    ``frames``: organized (H, W, 3) frames of one shape; ``median``: their combined frame (NaN
+    where a pixel is not used, e.g. after the jump-edge filter), camera coordinates, metres.
+    Returns (K, 3) points for the flat pixel indices ``pixels`` (default: every pixel) where
+    ``median`` is finite. With symmetric noise along the rays the mean keeps about 1.4 times
+    the information of the median of five frames; the deviation limit leaves out the flying
+    pixels and outliers of single frames (a pixel with no frame inside it keeps its median).
+    """
+    med = np.asarray(median, dtype=np.float32).reshape(-1, 3)
+    idx = np.arange(len(med)) if pixels is None else np.asarray(pixels, dtype=np.intp)
+    idx = idx[np.isfinite(med[idx]).all(axis=1)]
+    z_med = med[idx, 2]
+    total = np.zeros((len(idx), 3), dtype=np.float32)
+    count = np.zeros(len(idx), dtype=np.float32)
+    for f in frames:
+        p = np.asarray(f, dtype=np.float32).reshape(-1, 3)[idx]
+        with np.errstate(invalid="ignore"):
+            ok = np.abs(p[:, 2] - z_med) <= max_deviation_m  # False for NaN
+        total += np.where(ok[:, None], p, np.float32(0.0))
+        count += ok
+    out = med[idx].copy()
+    have = count > 0
+    out[have] = total[have] / count[have, None]
+    return out
+
+
 def estimate_intrinsics(
     frame: np.ndarray, max_residual_px: float = 0.5
 ) -> tuple[float, float, float, float] | None:

@@ -53,8 +53,14 @@ def _correction_reasons(T: np.ndarray, centre, cfg: GatesConfig) -> list[str]:
     return reasons
 
 
-def evaluate(result: RegistrationResult, cfg: GatesConfig | None = None) -> Verdict:
-    """Check a registration result against every gate (the result itself is not changed)."""
+def evaluate(result: RegistrationResult, cfg: GatesConfig | None = None,
+             free_space: float | None = None) -> Verdict:
+    """Check a registration result against every gate (the result itself is not changed).
+
+    ``free_space``: the share of the visible model points the camera saw through at the
+    result's pose (``weldcorr.free_space``), when it could be checked (organized frames, a
+    calibration and a mesh); None or NaN leaves that gate out.
+    """
     cfg = cfg or GatesConfig()
     reasons = _correction_reasons(result.T, result.centre_m, cfg)
     if not _finite(result.fitness):
@@ -74,6 +80,9 @@ def evaluate(result: RegistrationResult, cfg: GatesConfig | None = None) -> Verd
                 if value < cfg.min_constraint]
         if weak:
             reasons.append(f"weakly constrained (< {cfg.min_constraint:g}): " + ", ".join(weak))
+    if free_space is not None and _finite(free_space) and free_space > cfg.max_free_space:
+        reasons.append(f"the camera sees through {100 * free_space:.1f} % of the part where the "
+                       f"pose puts it (> max {100 * cfg.max_free_space:g} %)")
     verdict = Verdict(accepted=not reasons, reasons=tuple(reasons))
     log.info("gates: %s%s", "accepted" if verdict.accepted else "rejected",
              "" if verdict.accepted else ": " + "; ".join(reasons))

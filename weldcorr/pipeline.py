@@ -23,9 +23,10 @@ from weldcorr.filters.clusters import keep_touching_clusters
 from weldcorr.filters.edges import remove_jump_edges
 from weldcorr.filters.mls import mls_smooth
 from weldcorr.filters.outliers import remove_statistical_outliers
-from weldcorr.filters.plane import find_support_plane, remove_plane
-from weldcorr.filters.roi import camera_box, crop_box, roi_bounds
+from weldcorr.filters.plane import find_support_plane, plane_mask
+from weldcorr.filters.roi import box_mask, camera_box, roi_bounds
 from weldcorr.filters.voxel import voxel_downsample
+from weldcorr.free_space import FreeSpace, free_space_violation
 from weldcorr.kuka import KukaPose, kuka_from_matrix
 from weldcorr.part_model import PartModel, intrinsics_for
 
@@ -56,6 +57,7 @@ class AlignmentResult:
     scene_points: np.ndarray = field(repr=False)
     model_points: np.ndarray = field(repr=False)
     weak: list[str] = field(default_factory=list)
+    free_space: float = float("nan")  # share of the visible part the camera saw through
     method: str = ""
     used_global: bool = False
 
@@ -73,6 +75,7 @@ class AlignmentResult:
                 "fitness": _num(self.fitness),
                 "rmse_mm": _num(self.rmse_m * 1e3),
                 "constraint": [_num(v) for v in self.constraint],
+                "free_space": _num(self.free_space),
             },
             "timings_ms": {k: round(float(v), 3) for k, v in self.timings_ms.items()},
         }
@@ -88,6 +91,9 @@ class AlignmentResult:
         lines.append("fitness " + (f"{fit:.3f}" if fit is not None else "n/a") + ", RMSE "
                      + (f"{rmse:.2f} mm" if rmse is not None else "n/a")
                      + f", {len(self.scene_points)} scene points, {self.method or 'no fit'}")
+        if math.isfinite(self.free_space):
+            lines.append(f"camera sees through {100 * self.free_space:.1f} % of the part "
+                         "at this pose")
         lines += [f"reason: {r}" for r in self.reasons]
         return lines
 
@@ -134,6 +140,55 @@ def transform_points(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return out
 
 
+FREE_SPACE_SAMPLES = 2000
+
+
+class _FreeSpaceCheck:
+    """The free-space figure of a pose (``weldcorr.free_space``), computed once per pose; unknown
+    without organized frames, a calibration, or a mesh."""
+
+    def __init__(self, part: PartModel, cfg: PipelineConfig, T_bc, intrinsics, frame) -> None:
+        self.part, self.cfg, self.T_bc, self.intrinsics, self.frame = (part, cfg, T_bc,
+                                                                        intrinsics, frame)
+        self.usable = (T_bc is not None and part.mesh is not None and np.ndim(frame) == 3
+                       and cfg.model.visible_only)
+        self.seen: dict[bytes, FreeSpace] = {}
+        # a share needs fewer samples than a fit: 2000 give it to about +-0.5 %
+        self.model_cfg = cfg.model.model_copy(update={"samples": min(cfg.model.samples,
+                                                                     FREE_SPACE_SAMPLES)})
+
+    def __call__(self, C: np.ndarray) -> FreeSpace:
+        C = np.asarray(C, dtype=np.float64)
+        if not self.usable or not np.isfinite(C).all():
+            return FreeSpace.unknown()
+        key = C.tobytes()
+        if key not in self.seen:
+            P, N = self.part.samples_at(C, self.model_cfg, self.T_bc, self.intrinsics)
+            self.seen[key] = free_space_violation(
+                transform_points(C, P), N @ C[:3, :3].T, self.T_bc, self.intrinsics,
+                self.frame, self.cfg.gates.free_space_tolerance_mm * 1e-3)
+            log.debug("free space at the pose: %s", self.seen[key])
+        return self.seen[key]
+
+
+def _in_base(frame: np.ndarray, box, T_bc: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Finite points of a frame (camera coordinates with ``T_bc``, else base) in the base
+    frame, inside the ROI ``box`` (lo, hi; base frame) when one is given, and their indices
+    in the flattened frame."""
+    pts = np.asarray(frame).reshape(-1, 3)
+    idx = np.arange(len(pts))
+    if box is not None and T_bc is not None:  # cheap pre-crop before the transform
+        idx = np.flatnonzero(box_mask(pts, *camera_box(*box, T_bc)))
+    idx = idx[np.isfinite(pts[idx]).all(axis=1)]
+    out = pts[idx]
+    if T_bc is not None:
+        out = transform_points(T_bc, out)
+    if box is not None:
+        inside = box_mask(out, *box)
+        out, idx = out[inside], idx[inside]
+    return out, idx
+
+
 def _rejected(reason, timer, scene, model_pts, config) -> AlignmentResult:
     timer.ms["total"] = (time.perf_counter() - timer.start) * 1e3
     log.warning("alignment rejected before registration: %s", reason)
@@ -175,17 +230,9 @@ def run_alignment(
         model_pts, model_nrm = part.samples(cfg.model, T_bc, intrinsics)
     lo, hi = part.bounds()
     box = roi_bounds(np.stack([lo, hi]), flt.roi.margin_m) if flt.roi.enabled else None
-    with timer.stage("to_base"):  # camera -> base frame
-        pts = np.asarray(combined).reshape(-1, 3)
-        n_input = len(pts)
-        if box is not None and T_bc is not None:  # cheap pre-crop before the transform
-            pts = crop_box(pts, *camera_box(*box, T_bc))
-        pts = fr.finite_points(pts)
-        if T_bc is not None:
-            pts = transform_points(T_bc, pts)
-    if box is not None:  # crop early: everything after runs on the part's neighbourhood only
-        with timer.stage("roi"):
-            pts = crop_box(pts, *box)
+    with timer.stage("to_base"):  # camera -> base frame, cropped early to the part's box
+        n_input = int(np.prod(np.shape(combined)[:-1]))
+        pts, pixels = _in_base(combined, box, T_bc)
     if flt.plane.enabled and len(pts):  # the table under the part
         with timer.stage("plane"):
             pc = flt.plane
@@ -195,7 +242,16 @@ def run_alignment(
                 reference_point=bottom if pc.normal is not None else None,
                 max_offset_m=pc.max_offset_m, part_point=(lo + hi) / 2, attempts=pc.attempts,
                 seed=pc.seed)
-            pts = remove_plane(pts, plane, pc.distance_m)
+            above = plane_mask(pts, plane, pc.distance_m)
+            pts, pixels = pts[above], pixels[above]
+    # The ray refinement fits points still on their pixels' rays (before any smoothing); from
+    # organized frames, the mean of the frames consistent with the median (more information).
+    measured = None
+    if (cfg.frames.measured == "mean" and T_bc is not None and np.ndim(combined) == 3
+            and len(frames) > 1 and cfg.registration.ray_refine):
+        with timer.stage("mean"):
+            measured = transform_points(
+                T_bc, fr.consistent_mean(frames, combined, cfg.frames.consistency_m, pixels))
     if flt.voxel.enabled:
         with timer.stage("voxel"):
             pts = voxel_downsample(pts, flt.voxel.size_m)
@@ -203,6 +259,8 @@ def run_alignment(
         with timer.stage("outliers"):
             pts = remove_statistical_outliers(pts, flt.outliers.nb_neighbors,
                                               flt.outliers.std_ratio)
+    if measured is None:
+        measured = pts
     if flt.mls.enabled and len(pts):
         with timer.stage("mls"):
             m = flt.mls
@@ -220,8 +278,10 @@ def run_alignment(
                          f"{flt.min_scene_points}): part missing or outside the ROI",
                          timer, pts, model_pts, cfg)
 
+    free_space = _FreeSpaceCheck(part, cfg, T_bc, intrinsics, combined)
+
     def accept(result) -> bool:
-        return gates.evaluate(result, cfg.gates).accepted
+        return gates.evaluate(result, cfg.gates, free_space(result.T).share).accepted
 
     with timer.stage("registration"):
         viewpoint = None if T_bc is None else T_bc[:3, 3]
@@ -230,9 +290,11 @@ def run_alignment(
             def resample(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
                 return part.samples_at(C, cfg.model, T_bc, intrinsics)
         reg = align(model_pts, model_nrm, pts, cfg.registration, accept=accept,
-                    viewpoint=viewpoint, resample=resample, mesh=part.mesh)
+                    viewpoint=viewpoint, resample=resample, mesh=part.mesh,
+                    measured_pts=measured)
     with timer.stage("gates"):
-        verdict = gates.evaluate(reg, cfg.gates)
+        fs = free_space(reg.T)
+        verdict = gates.evaluate(reg, cfg.gates, fs.share)
     for key, value in reg.timings_ms.items():
         timer.ms[f"registration.{key}"] = float(value)
     timer.ms["total"] = (time.perf_counter() - timer.start) * 1e3
@@ -249,6 +311,7 @@ def run_alignment(
         scene_points=pts,
         model_points=model_pts,
         weak=list(reg.constraint.weak),
+        free_space=float(fs.share),
         method=reg.method,
         used_global=bool(reg.used_global),
     )

@@ -11,6 +11,7 @@ import pytest
 from weldcorr.errors import InputError
 from weldcorr.frames import (
     combine_frames,
+    consistent_mean,
     estimate_intrinsics,
     finite_points,
     median_organized,
@@ -171,3 +172,23 @@ def test_combine_mixed_shapes_falls_back_to_voxel_median():
     assert out.ndim == 2 and out.shape[1] == 3 and len(out) == 47
     with pytest.raises(InputError):
         combine_frames([])
+
+
+def test_consistent_mean_leaves_out_frames_far_from_the_median():
+    """Mean of the frames within the deviation of the pixel's median: a flying pixel or an
+    outlier in one frame is left out, a pixel the median lost stays lost."""
+    base = np.ones((2, 2, 3), dtype=np.float32)
+    zs = [1.000, 1.004, 0.998, 1.002, 1.500]  # the last one is a flying pixel (0.5 m behind)
+    frames = [base * z for z in zs]
+    frames[2][0, 1] = np.nan  # no return in one frame: the mean of the other in-range three
+    median = median_organized(frames, min_valid=3)
+    median[1, 1] = np.nan  # e.g. removed by the jump-edge filter
+    out = consistent_mean(frames, median, 0.01)
+    assert out.shape == (3, 3)  # only the three pixels the median kept
+    np.testing.assert_allclose(out[0], np.full(3, (1.000 + 1.004 + 0.998 + 1.002) / 4),
+                               rtol=1e-6)
+    np.testing.assert_allclose(out[1], np.full(3, (1.000 + 1.004 + 1.002) / 3), rtol=1e-6)
+    # a pixel subset, and a pixel no frame agrees with keeps its median
+    tight = consistent_mean(frames, median, 1e-6, pixels=np.array([0, 2, 3]))
+    assert tight.shape == (2, 3)
+    np.testing.assert_allclose(tight[0], median[0, 0], rtol=1e-6)

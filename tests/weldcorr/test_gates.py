@@ -123,3 +123,16 @@ def test_default_threshold_rejects_a_cylinder_about_its_axis():
     assert not verdict.accepted
     assert any("rotation about x" in r and "translation along x" in r for r in verdict.reasons)
     assert set(c.weak) == {"rotation about x", "translation along x"}
+
+
+def test_free_space_gate_rejects_a_pose_the_camera_sees_through():
+    cfg = GatesConfig()
+    assert evaluate(_result(), cfg, free_space=0.02).accepted
+    verdict = evaluate(_result(), cfg, free_space=0.083)
+    assert not verdict.accepted
+    assert verdict.reasons == ("the camera sees through 8.3 % of the part where the pose puts it "
+                               "(> max 5 %)",)
+    # not checked (no organized frame, calibration or mesh): the gate does not apply
+    assert evaluate(_result(), cfg, free_space=None).accepted
+    assert evaluate(_result(), cfg, free_space=float("nan")).accepted
+    assert not evaluate(_result(), GatesConfig(max_free_space=0.01), free_space=0.02).accepted

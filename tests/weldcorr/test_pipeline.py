@@ -15,7 +15,7 @@ from weldcorr.frames import read_frame
 from weldcorr.kuka import kuka_from_matrix, matrix_from_kuka
 from weldcorr.pipeline import AlignmentResult, PartModel, run_alignment
 
-STAGES = ("median", "edges", "model", "to_base", "roi", "plane", "voxel", "outliers", "mls",
+STAGES = ("median", "edges", "model", "to_base", "plane", "mean", "voxel", "outliers", "mls",
           "registration", "gates", "total")
 
 
@@ -67,8 +67,9 @@ def test_to_json_is_the_align_contract(aligned):
     np.testing.assert_allclose(
         matrix_from_kuka(*(data["correction"]["kuka"][k] for k in "xyzabc")),
         result.correction, atol=1e-9)
-    assert set(data["quality"]) == {"fitness", "rmse_mm", "constraint"}
+    assert set(data["quality"]) == {"fitness", "rmse_mm", "constraint", "free_space"}
     assert data["quality"]["rmse_mm"] == pytest.approx(result.rmse_m * 1e3)
+    assert 0.0 <= data["quality"]["free_space"] < 0.05  # checked: organized, calibrated, mesh
     assert all(isinstance(v, float) for v in data["timings_ms"].values())
 
 

@@ -23,3 +23,12 @@ class GatesConfig(BaseModel):
         default=0.001, ge=0.0,
         description="least normalized information per direction (see docs/registration.md)",
     )
+    max_free_space: float = Field(
+        default=0.05, ge=0.0, le=1.0,
+        description="largest share of the visible model points the camera saw through (organized "
+        "frames with a calibration and a mesh; see weldcorr/free_space.py)",
+    )
+    free_space_tolerance_mm: float = Field(
+        default=10.0, gt=0.0,
+        description="a measurement this far behind a model point sees through it",
+    )

@@ -33,6 +33,14 @@ class FramesConfig(BaseModel):
     voxel_m: float = Field(
         default=0.002, gt=0.0, le=0.05, description="voxel of the unorganized median"
     )
+    measured: Literal["mean", "median"] = Field(
+        default="mean", description="points the ray refinement fits (organized frames): the "
+        "per-pixel mean of the frames consistent with the median, or the median itself",
+    )
+    consistency_m: float = Field(
+        default=0.015, gt=0.0, le=0.5,
+        description="a frame's depth further from the pixel's median is left out of the mean",
+    )
 
 
 class EdgesConfig(BaseModel):

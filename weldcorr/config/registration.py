@@ -47,8 +47,8 @@ class GlobalInitConfig(BaseModel):
 
     mode: GlobalMode = "fallback"
     voxel_m: float = Field(default=0.005, gt=0.0, description="down-sampling before features")
-    normal_radius_m: float = Field(default=0.012, gt=0.0)
-    fpfh_radius_m: float = Field(default=0.025, gt=0.0)
+    normal_radius_m: float = Field(default=0.015, gt=0.0)
+    fpfh_radius_m: float = Field(default=0.04, gt=0.0)
     max_correspondence_m: float = Field(default=0.0075, gt=0.0, description="RANSAC inlier")
     edge_length_ratio: float = Field(default=0.9, gt=0.0, lt=1.0)
     ransac_iterations: int = Field(default=100_000, ge=100)
@@ -56,6 +56,16 @@ class GlobalInitConfig(BaseModel):
     mutual_filter: bool = False
     seed: int = 0
     attempts: int = Field(default=3, ge=1, le=20, description="RANSAC restarts (new seeds)")
+    polish_min_fitness: float = Field(
+        default=0.5, ge=0.0, le=1.0,
+        description="a global candidate whose local fit has less fitness is judged as it is, "
+        "without the visibility and mesh refinements (they cannot rescue it; saves time)",
+    )
+    yaw_starts_deg: tuple[float, ...] = Field(
+        default=(-40.0, -20.0, 20.0, 40.0),
+        description="after the RANSAC candidates, local ICP starts turned about the vertical "
+        "(base z) through the model's centroid by these angles (empty: none)",
+    )
 
 
 class RegistrationConfig(BaseModel):
@@ -78,7 +88,7 @@ class RegistrationConfig(BaseModel):
         default=0.003, gt=0.0, description="a model point is an inlier within this distance"
     )
     fitness_max_incidence_deg: float = Field(
-        default=75.0, gt=0.0, le=90.0,
+        default=70.0, gt=0.0, le=90.0,
         description="with a viewpoint, fitness ignores model points seen more obliquely",
     )
     weak_constraint: float = Field(
@@ -115,7 +125,7 @@ class RegistrationConfig(BaseModel):
         description="with a mesh, finish with a scene-to-mesh point-to-plane refinement",
     )
     surface_max_change_m: float = Field(
-        default=0.002, gt=0.0,
+        default=0.005, gt=0.0,
         description="a surface refinement that moves a model sample farther is discarded",
     )
     surface_min_information: float = Field(
@@ -136,6 +146,19 @@ class RegistrationConfig(BaseModel):
     )
     surface_kernel_scale_m: float = Field(default=0.004, gt=0.0, description="Tukey scale")
     surface_iterations: int = Field(default=20, ge=1, le=200)
+    ray_refine: bool = Field(
+        default=True,
+        description="with a mesh and a viewpoint, finish by fitting each measured point to the "
+        "surface its camera ray meets (removes the grazing-incidence bias of closest points)",
+    )
+    ray_max_incidence_deg: float = Field(
+        default=88.0, gt=0.0, le=90.0, description="rays meeting the surface more obliquely are "
+        "left out (their weight is near zero anyway)",
+    )
+    ray_min_sigma_m: float = Field(
+        default=0.0001, gt=0.0, description="floor of the per-incidence noise spread (weights)"
+    )
+    ray_iterations: int = Field(default=20, ge=1, le=200)
     centroid_start: bool = Field(
         default=True, description="also start the coarse level with the centroids matched"
     )

@@ -98,8 +98,14 @@ def find_support_plane(
     return None
 
 
+def plane_mask(points: np.ndarray, plane: Plane | None, distance_m: float) -> np.ndarray:
+    """Which points lie more than ``distance_m`` above the plane (on the part's side); all
+    without a plane."""
+    if plane is None:
+        return np.ones(len(points), dtype=bool)
+    return plane.signed_distance(points) > distance_m
+
+
 def remove_plane(points: np.ndarray, plane: Plane | None, distance_m: float) -> np.ndarray:
     """The points more than ``distance_m`` above the plane (on the part's side)."""
-    if plane is None:
-        return points
-    return points[plane.signed_distance(points) > distance_m]
+    return points[plane_mask(points, plane, distance_m)]

@@ -15,14 +15,20 @@ def roi_bounds(model_points: np.ndarray, margin_m: float) -> tuple[np.ndarray, n
     return pts.min(axis=0) - margin_m, pts.max(axis=0) + margin_m
 
 
-def crop_box(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """The points (N, 3) with lo <= p <= hi in every coordinate (NaN points are dropped)."""
+def box_mask(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Which points (N, 3) have lo <= p <= hi in every coordinate (False for NaN points)."""
     pts = np.asarray(points)
     inside = np.ones(len(pts), dtype=bool)
     for k in range(3):  # column by column: cheaper than a (N, 3) comparison and all()
         col = pts[:, k]
         inside &= (col >= lo[k]) & (col <= hi[k])
-    return pts[inside]
+    return inside
+
+
+def crop_box(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The points (N, 3) with lo <= p <= hi in every coordinate (NaN points are dropped)."""
+    pts = np.asarray(points)
+    return pts[box_mask(pts, lo, hi)]
 
 
 def camera_box(lo: np.ndarray, hi: np.ndarray, T_base_camera: np.ndarray

@@ -12,9 +12,10 @@ from scipy.spatial import cKDTree
 
 from weldcorr.config.registration import RegistrationConfig
 from weldcorr.errors import InputError
-from weldcorr.registration.global_init import global_candidates
+from weldcorr.registration.global_init import global_candidates, yaw_starts
 from weldcorr.registration.native import LocalFit, register_native
 from weldcorr.registration.quality import constraint_of_fit, fitness_rmse
+from weldcorr.registration.rays import refine_along_rays
 from weldcorr.registration.result import Constraint, RegistrationResult
 from weldcorr.registration.surface import MeshSurface, refine_to_surface
 from weldcorr.registration.visibility import visible_mask
@@ -128,17 +129,30 @@ def _step_size(T_a: np.ndarray, T_b: np.ndarray, P: np.ndarray) -> float:
     return float(np.max(np.linalg.norm(moved @ (D[:3, :3] - np.eye(3)).T + D[:3, 3], axis=1)))
 
 
-def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample, surface):
-    """Visibility refinement, then (with a mesh and ``cfg.surface_refine``) the mesh step."""
+def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample, surface,
+            measured=None):
+    """Visibility refinement, then (with a mesh) the closest-point mesh step
+    (``cfg.surface_refine``) and, with a viewpoint, the ray step (``cfg.ray_refine``, on the
+    ``measured`` points, else on Q). A mesh step that moves a model sample more than
+    ``cfg.surface_max_change_m`` from the ICP's pose is not used."""
     fit, P, N = _refine_visible(fit, P, N, Q, cfg, viewpoint, resample)
-    if surface is not None and cfg.surface_refine and np.isfinite(fit.T).all():
-        T, its, conv = refine_to_surface(surface, Q, fit.T, cfg, viewpoint)
-        moved = _step_size(fit.T, T, P)
+    if surface is None or not np.isfinite(fit.T).all():
+        return fit, P, N
+    icp = fit
+    steps = []
+    if cfg.surface_refine:
+        steps.append(("surface", lambda T: refine_to_surface(surface, Q, T, cfg, viewpoint)))
+    if cfg.ray_refine and viewpoint is not None:
+        pts = Q if measured is None else measured
+        steps.append(("ray", lambda T: refine_along_rays(surface, pts, viewpoint, T, cfg)))
+    for name, step in steps:
+        T, its, conv = step(fit.T)
+        moved = _step_size(icp.T, T, P)
         if np.isfinite(T).all() and moved <= cfg.surface_max_change_m:
             fit = LocalFit(T, fit.iterations + its, conv)
-        else:  # a polish that moves the part this far found no better fit: keep the ICP's
-            log.info("surface refinement moved the model %.2f mm (> %.2f mm): not used",
-                        moved * 1e3, cfg.surface_max_change_m * 1e3)
+        else:  # a polish that moves the part this far found no better fit: keep the last
+            log.info("%s refinement moved the model %.2f mm from the ICP's pose (> %.2f mm): "
+                     "not used", name, moved * 1e3, cfg.surface_max_change_m * 1e3)
     return fit, P, N
 
 
@@ -190,6 +204,7 @@ def align(
     viewpoint: np.ndarray | None = None,
     resample: Resample | None = None,
     mesh=None,
+    measured_pts: np.ndarray | None = None,
 ) -> RegistrationResult:
     """Find the correction C (4x4, base frame, metres; measured = C . nominal) of a part.
 
@@ -207,7 +222,9 @@ def align(
     refinement and is called when the found pose hides part of the nominal samples (see
     ``cfg.resample_min_hidden``). ``mesh`` (optional; trimesh-like with ``vertices``/``faces``,
     metres, nominal pose, base frame) enables the final scene-to-surface refinement
-    (``cfg.surface_refine``).
+    (``cfg.surface_refine``) and, with a ``viewpoint``, the refinement along the camera's rays
+    (``cfg.ray_refine``) on ``measured_pts`` ((K, 3) base frame: the scene points as measured,
+    each on its pixel's ray, before smoothing; default ``scene_pts``).
     Raises ``InputError`` for malformed input.
     """
     cfg = config or RegistrationConfig()
@@ -225,9 +242,15 @@ def align(
                                   cfg.backend, 0, False, {}, False, P.mean(axis=0))
     t0 = time.perf_counter()
     tree = cKDTree(Q)
-    surface = None if mesh is None or not cfg.surface_refine else MeshSurface.of(mesh)
+    surface = None
+    if mesh is not None and (cfg.surface_refine or (cfg.ray_refine and viewpoint is not None)):
+        surface = MeshSurface.of(mesh)
+    M = None
+    if measured_pts is not None:
+        M = _check("measured points", measured_pts, 0)
+        M = M[np.isfinite(M).all(axis=1)]
     fit, Pv, Nv = _polish(_local(P, N, Q, cfg, T0, viewpoint), P, N, Q, cfg, viewpoint,
-                          resample, surface)
+                          resample, surface, M)
     t1 = time.perf_counter()
     best = _finish(fit, Pv, Nv, tree, cfg, cfg.backend, False, {"local": (t1 - t0) * 1e3},
                    viewpoint)
@@ -240,13 +263,17 @@ def align(
             return best
     t2 = time.perf_counter()
     candidates = global_candidates(P, N, Q, cfg.global_init, viewpoint)
+    candidates += yaw_starts(P.mean(axis=0), cfg.global_init.yaw_starts_deg)
     t3 = time.perf_counter()
     log.info("local result fitness %.3f; global search gave %d candidates in %.0f ms",
              best.fitness, len(candidates), (t3 - t2) * 1e3)
     for T_g in candidates:
         t4 = time.perf_counter()
-        fit, Pv, Nv = _polish(_local(P, N, Q, cfg, T_g, viewpoint), P, N, Q, cfg,
-                              viewpoint, resample, surface)
+        fit = _local(P, N, Q, cfg, T_g, viewpoint)
+        rough = _finish(fit, P, N, tree, cfg, f"global+{cfg.backend}", True, {}, viewpoint)
+        Pv, Nv = P, N
+        if np.nan_to_num(rough.fitness, nan=0.0) >= cfg.global_init.polish_min_fitness:
+            fit, Pv, Nv = _polish(fit, P, N, Q, cfg, viewpoint, resample, surface, M)
         timings = dict(best.timings_ms, **{"global": (t3 - t2) * 1e3},
                        refine=(time.perf_counter() - t4) * 1e3)
         cand = _finish(fit, Pv, Nv, tree, cfg, f"global+{cfg.backend}", True, timings,

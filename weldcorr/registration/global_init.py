@@ -79,3 +79,20 @@ def global_candidates(
         found.append((res.fitness, np.asarray(res.transformation).copy()))
     found.sort(key=lambda x: -x[0])
     return [T for fit, T in found if fit > 0.0]
+
+
+def yaw_starts(centre: np.ndarray, yaws_deg, up=(0.0, 0.0, 1.0)) -> list[np.ndarray]:
+    """Corrections turning the part about the vertical ``up`` (base frame) through ``centre``
+    (its centroid, metres) by each of ``yaws_deg``: starts for the local ICP (which also tries
+    each with the centroids matched) that cover a part turned on its table, where RANSAC on
+    FPFH matches of a few planar faces can fail."""
+    from weldcorr.registration.geometry import rotation_from_vector
+
+    u = np.asarray(up, dtype=float) / np.linalg.norm(np.asarray(up, dtype=float))
+    out = []
+    for yaw in yaws_deg:
+        T = np.eye(4)
+        T[:3, :3] = rotation_from_vector(u * np.radians(float(yaw)))
+        T[:3, 3] = centre - T[:3, :3] @ centre
+        out.append(T)
+    return out

@@ -59,6 +59,19 @@ class MeshSurface:
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
         return c, n
 
+    def cast(self, origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Range along unit rays from one ``origin`` (nominal frame) to the mesh (inf on a
+        miss) and the hit faces' unit normals."""
+        import open3d as o3d
+
+        rays = np.empty((len(dirs), 6), dtype=np.float32)
+        rays[:, :3] = origin - self.centre
+        rays[:, 3:] = dirs
+        ans = self._scene.cast_rays(o3d.core.Tensor(rays))
+        n = ans["primitive_normals"].numpy().astype(np.float64)
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+        return ans["t_hit"].numpy().astype(np.float64), n
+
 
 def _pairs(surface: MeshSurface, Q, QN, T, cfg: RegistrationConfig, viewpoint):
     """Mesh points, face normals (nominal frame) and indices of the scene points they pair with."""
@@ -86,13 +99,14 @@ def _pairs(surface: MeshSurface, Q, QN, T, cfg: RegistrationConfig, viewpoint):
 MAX_STEP_RAD, MAX_STEP_M = 0.005, 0.001
 
 
-def _clamped(delta: np.ndarray, cfg: RegistrationConfig) -> np.ndarray:
+def clamped_step(delta: np.ndarray) -> np.ndarray:
+    """The LM step (omega rad, v m) scaled down to at most ``MAX_STEP_RAD`` / ``MAX_STEP_M``."""
     scale = min(1.0, MAX_STEP_RAD / max(float(np.linalg.norm(delta[:3])), 1e-15),
                 MAX_STEP_M / max(float(np.linalg.norm(delta[3:])), 1e-15))
     return delta * scale
 
 
-def _without_weak(H, g, P, n_used, min_information):
+def without_weak(H, g, P, n_used, min_information):
     """H and g with the weakly held directions removed (no step there).
 
     Rotations are scaled by the radius of gyration of the paired points, and the eigenvalues
@@ -148,11 +162,11 @@ def refine_to_surface(
         H, g, used = _normal_equations(p, nr, q, r, e, kind, k, 0.0)
         if used < 6:
             return Tw, it, False
-        H, g = _without_weak(H, g, P, used, cfg.surface_min_information)
+        H, g = without_weak(H, g, P, used, cfg.surface_min_information)
         base = kernels.cost(kind, r, k)
         diag = np.diag(np.diag(H)) + 1e-12 * np.eye(6)
         for _ in range(10):
-            delta = _clamped(-np.linalg.solve(H + lam * diag, g), cfg)
+            delta = clamped_step(-np.linalg.solve(H + lam * diag, g))
             T_new = twist_to_matrix(delta) @ Tc
             _, _, r_new, _ = _residuals(P, n, q, T_new, 0.0)
             if kernels.cost(kind, r_new, k) <= base:

@@ -67,7 +67,7 @@ def test_align_with_mesh_refines_and_without_it_is_unchanged(part):
     mesh, pts, normals = part
     C = yaw_about(np.radians(12.0), mesh.vertices.mean(axis=0), (0.03, 0.02, 0.0))
     scene, _ = voxel_downsample(scene_of(mesh, C, 62, noise_m=0.001), 0.001)
-    cfg = RegistrationConfig(global_init=NEVER)
+    cfg = RegistrationConfig(global_init=NEVER, ray_refine=False)
     plain = align(pts, normals, scene, cfg, viewpoint=CAMERA)
     off = align(pts, normals, scene, cfg.model_copy(update={"surface_refine": False}),
                 viewpoint=CAMERA, mesh=mesh)

@@ -1,0 +1,146 @@
+"""The final refinement along the camera's rays: each measured point against its ray's hit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from tests.weldcorr.registration.synthetic import CAMERA, bracket, vertex_errors, visible
+from weldcorr.config.registration import RegistrationConfig
+from weldcorr.registration.geometry import rotation_from_vector
+from weldcorr.registration.rays import band_spread, refine_along_rays
+from weldcorr.registration.surface import MeshSurface, refine_to_surface
+
+
+def _nudged(C: np.ndarray, centre: np.ndarray, shift_m, rot_vec_rad) -> np.ndarray:
+    D = np.eye(4)
+    D[:3, :3] = rotation_from_vector(np.asarray(rot_vec_rad, dtype=float))
+    D[:3, 3] = centre - D[:3, :3] @ centre + np.asarray(shift_m)
+    return D @ C
+
+
+def _kinect_like(mesh: trimesh.Trimesh, n: int, seed: int) -> np.ndarray:
+    """Visible samples with depth noise along the ray growing steeply at grazing incidence
+    (0.5 mm + 0.1 mm x theta^2 / (pi/2 - theta)^2, the shape of a ToF camera's noise)."""
+    p, normals = visible(mesh, n, seed)
+    ray = p - CAMERA
+    rng_m = np.linalg.norm(ray, axis=1)
+    d = ray / rng_m[:, None]
+    theta = np.arccos(np.clip(-np.einsum("ij,ij->i", normals, d), 0.0, 1.0))
+    theta = np.minimum(theta, np.radians(86.0))
+    sigma = 0.0005 + 0.0001 * theta**2 / (np.pi / 2 - theta) ** 2
+    keep = theta < np.radians(85.0)  # the camera returns nothing beyond
+    noise = np.random.default_rng(seed).normal(0.0, 1.0, len(p)) * sigma
+    return (p + d * noise[:, None])[keep]
+
+
+@pytest.fixture(scope="module")
+def tilted():
+    """The test bracket turned so that its long side faces are seen at 70-85 degrees."""
+    mesh = bracket()
+    C = np.eye(4)
+    C[:3, :3] = rotation_from_vector(np.radians([0.0, 0.0, 62.0]))
+    mesh.apply_transform(C)
+    return mesh, _kinect_like(mesh, 60000, 5)
+
+
+def test_clean_points_converge_to_the_exact_pose():
+    mesh = bracket()
+    pts, _ = visible(mesh, 30000, 3)
+    start = _nudged(np.eye(4), mesh.vertices.mean(axis=0), (0.0008, -0.0005, 0.0004),
+                    np.radians((0.1, -0.05, 0.2)))
+    T, iterations, converged = refine_along_rays(MeshSurface.of(mesh), pts, CAMERA, start,
+                                                 RegistrationConfig())
+    err = vertex_errors(mesh.vertices, np.eye(4), T)
+    assert converged and iterations > 1
+    assert err.max() < 2e-6, err.max()
+
+
+def test_grazing_noise_biases_closest_points_but_not_rays(tilted):
+    """Noise along the ray at grazing incidence moves points along the face: which face their
+    closest point lands on depends on the sign of the error, so closest points are biased."""
+    mesh, scene = tilted
+    surface, cfg = MeshSurface.of(mesh), RegistrationConfig()
+    T_cp, _, _ = refine_to_surface(surface, scene, np.eye(4),
+                                   cfg.model_copy(update={"surface_max_incidence_deg": 89.0}),
+                                   CAMERA)
+    T_ray, _, converged = refine_along_rays(surface, scene, CAMERA, np.eye(4), cfg)
+    e_cp = vertex_errors(mesh.vertices, np.eye(4), T_cp).mean()
+    e_ray = vertex_errors(mesh.vertices, np.eye(4), T_ray).mean()
+    assert converged
+    assert e_ray < 0.03e-3, e_ray
+    assert e_cp > 2.0 * e_ray, (e_cp, e_ray)
+
+
+def test_clutter_in_front_and_behind_is_left_out(tilted):
+    mesh, scene = tilted
+    rng = np.random.default_rng(9)
+    pick = rng.choice(len(scene), 600, replace=False)
+    d = scene[pick] - CAMERA
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    clutter = scene[pick] + d * rng.choice([-1.0, 1.0], (600, 1)) * rng.uniform(0.01, 0.03,
+                                                                               (600, 1))
+    start = _nudged(np.eye(4), mesh.vertices.mean(axis=0), (0.0005, 0.0005, -0.0003),
+                    np.radians((0.05, 0.05, -0.1)))
+    T, _, _ = refine_along_rays(MeshSurface.of(mesh), np.vstack([scene, clutter]), CAMERA,
+                                start, RegistrationConfig())
+    assert vertex_errors(mesh.vertices, np.eye(4), T).max() < 0.06e-3
+
+
+def test_free_directions_keep_their_value_on_a_plane():
+    plate = trimesh.Trimesh(vertices=[[-0.1, -0.1, 0.0], [0.1, -0.1, 0.0], [0.1, 0.1, 0.0],
+                                      [-0.1, 0.1, 0.0]], faces=[[0, 1, 2], [0, 2, 3]])
+    rng = np.random.default_rng(3)
+    view = np.array([0.0, 0.0, 1.0])
+    scene = np.column_stack([rng.uniform(-0.09, 0.09, (4000, 2)),
+                             rng.normal(0.0, 0.0005, 4000)])
+    start = _nudged(np.eye(4), np.zeros(3), (0.001, -0.0005, 0.0008), (0.0, 0.0, 0.01))
+    T, _, _ = refine_along_rays(MeshSurface.of(plate), scene, view, start,
+                                RegistrationConfig())
+    assert abs(T[2, 3]) < 5e-5  # the held direction is corrected
+    np.testing.assert_allclose(T[:2, 3], start[:2, 3], atol=2e-5)  # the free ones are not
+    assert abs(np.arctan2(T[1, 0], T[0, 0]) - 0.01) < 1e-5  # nor the yaw
+
+
+def test_too_few_points_leave_the_pose_unchanged():
+    mesh = bracket()
+    start = _nudged(np.eye(4), mesh.vertices.mean(axis=0), (0.001, 0.0, 0.0), (0.0, 0.0, 0.0))
+    T, iterations, converged = refine_along_rays(MeshSurface.of(mesh), np.zeros((5, 3)),
+                                                 CAMERA, start, RegistrationConfig())
+    np.testing.assert_array_equal(T, start)
+    assert iterations == 0 and not converged
+
+
+def test_band_spread_follows_the_noise_and_never_trusts_a_sparse_band_more():
+    rng = np.random.default_rng(1)
+    inc = np.concatenate([np.full(400, 20.0), np.full(300, 70.0), np.full(8, 80.0),
+                          np.full(2, 84.0)])
+    r = np.concatenate([rng.normal(0, 0.0005, 400), rng.normal(0, 0.002, 300),
+                        rng.normal(0, 0.0001, 8), rng.normal(0, 0.0001, 2)])
+    sig = band_spread(r, inc, 1e-5)
+    assert 0.0004 < sig[0] < 0.0006 and 0.0017 < sig[400] < 0.0023
+    assert sig[700] == pytest.approx(sig[400])  # 8 points that look precise: the band below
+    assert sig[-1] == pytest.approx(sig[400])  # 2 points: the band below
+    assert band_spread(np.zeros(50), np.full(50, 10.0), 2e-4)[0] == 2e-4  # the floor
+
+
+def test_align_uses_the_measured_points_for_the_ray_step(part, tilted):
+    """``align(..., measured_pts=)``: the ray step fits those points; without a viewpoint or
+    with ``ray_refine`` off the result is the closest-point one."""
+    from weldcorr.registration import align
+
+    _, scene = tilted  # the bracket turned by C
+    _, pts, normals = part
+    C = np.eye(4)
+    C[:3, :3] = rotation_from_vector(np.radians([0.0, 0.0, 62.0]))
+    cfg = RegistrationConfig(global_init={"mode": "never"})
+    off = align(pts, normals, scene, cfg.model_copy(update={"ray_refine": False}),
+                viewpoint=CAMERA, mesh=bracket())
+    on = align(pts, normals, scene, cfg, viewpoint=CAMERA, mesh=bracket(), measured_pts=scene)
+    other = align(pts, normals, scene, cfg, viewpoint=CAMERA, mesh=bracket(),
+                  measured_pts=scene[: len(scene) // 2])
+    assert not np.array_equal(on.T, off.T) and not np.array_equal(on.T, other.T)
+    base = bracket().vertices
+    assert vertex_errors(base, C, on.T).mean() < vertex_errors(base, C, off.T).mean()
+    assert vertex_errors(base, C, on.T).max() < 0.1e-3

@@ -1,0 +1,152 @@
+"""Final refinement along the camera's rays: each measured point against the surface its ray meets.
+
+A depth camera measures range along each pixel's ray; its noise lies along that ray and grows
+steeply at grazing incidence (about 10 mm at 80 deg on a Kinect v2). Pairing a point with its
+*closest* surface point (``surface.py``) then biases the fit: at grazing incidence the noise
+moves a point mostly along the face, and whether its closest point stays inside the face or
+falls on an edge, or on the next face of a concave corner, depends on the sign of its error. On
+the simulated scenes the paired points lay 0.3-1.5 mm outside faces seen at 65-85 deg, while
+pairing each point with the point where its own ray meets the surface leaves them unbiased
+(within 0.05 mm up to 80 deg).
+
+So here each scene point q, measured at range rho along the ray from ``viewpoint``, is paired
+with the hit h of that ray on the mesh at the current pose, and the residual is its distance
+from the tangent plane there, ``n . (h - q) = (rho - t_hit) cos(incidence)``. Its derivative
+follows the hit as the surface moves (``[h x n, n]``). Each residual is weighted by the spread
+of the residuals at its incidence (a robust spread per incidence band, measured from the data at
+every iteration), then a Tukey kernel drops clutter in front of or behind the part. The step is
+Gauss-Newton on the pairs of the current pose, re-paired at every pose, with the guards of the
+closest-point refinement (clamped steps, weakly held directions frozen).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from weldcorr.config.registration import RegistrationConfig
+from weldcorr.registration import kernels
+from weldcorr.registration.geometry import translation, twist_to_matrix
+from weldcorr.registration.surface import MeshSurface, clamped_step, without_weak
+
+log = logging.getLogger(__name__)
+
+#: Incidence band edges (deg) for the noise spread (see ``band_spread`` for sparse bands).
+BAND_EDGES_DEG = (0.0, 45.0, 60.0, 68.0, 74.0, 78.0, 82.0, 86.0, 90.0)
+MIN_BAND_POINTS = 30
+MIN_SPARSE_POINTS = 5
+#: Tukey scale in units of the band's spread (the usual 95 % efficiency constant).
+TUKEY_SIGMAS = 4.685
+
+
+def _hits(surface: MeshSurface, origin: np.ndarray, dirs: np.ndarray, T: np.ndarray):
+    """Range along each unit ray (base frame) to the mesh moved by T, the hit points and the
+    face normals (base frame); inf where the ray misses."""
+    R, t = T[:3, :3], T[:3, 3]
+    o_nom = R.T @ (origin - t)
+    d_nom = dirs @ R
+    t_hit, n_nom = surface.cast(o_nom, d_nom)
+    return t_hit, n_nom @ R.T
+
+
+def band_spread(r: np.ndarray, incidence_deg: np.ndarray, floor: float) -> np.ndarray:
+    """Robust spread (1.4826 x median |r|, at least ``floor``) of residuals per incidence band,
+    for each residual.
+
+    A band with fewer than ``MIN_BAND_POINTS`` residuals never gets less than the band below
+    it (noise grows with incidence; a few points would otherwise be trusted too much): it
+    takes the larger of its own spread (from ``MIN_SPARSE_POINTS`` on) and the lower band's.
+    """
+    edges = np.asarray(BAND_EDGES_DEG)
+    band = np.clip(np.searchsorted(edges, incidence_deg, side="right") - 1, 0, len(edges) - 2)
+    own = np.full(len(edges) - 1, np.nan)
+    count = np.bincount(band, minlength=len(own))
+    for b in np.flatnonzero(count >= MIN_SPARSE_POINTS):
+        own[b] = max(1.4826 * float(np.median(np.abs(r[band == b]))), floor)
+    if np.isnan(own).all():
+        own[:] = max(1.4826 * float(np.median(np.abs(r))), floor) if len(r) else floor
+    sig = own.copy()
+    for b in range(len(sig)):
+        if count[b] >= MIN_BAND_POINTS and not np.isnan(own[b]):
+            continue
+        below = sig[b - 1] if b > 0 else np.nan
+        sig[b] = np.nanmax([own[b], below]) if not (np.isnan(own[b]) and np.isnan(below)) \
+            else np.nan
+    for b in reversed(range(len(sig) - 1)):  # no band below with data: take the one above
+        if np.isnan(sig[b]):
+            sig[b] = sig[b + 1]
+    return sig[band]
+
+
+def refine_along_rays(
+    surface: MeshSurface,
+    scene_pts: np.ndarray,
+    viewpoint: np.ndarray,
+    T_init: np.ndarray,
+    cfg: RegistrationConfig,
+) -> tuple[np.ndarray, int, bool]:
+    """Refine the correction T (4x4, base frame) by fitting each measured point to the surface
+    its camera ray meets (the camera centre ``viewpoint``, base frame, metres).
+
+    ``scene_pts`` are the points as measured (each on its pixel's ray: before smoothing).
+    Returns (T, iterations, converged): converged is False when the steps did not settle within
+    ``cfg.ray_iterations``, and T is unchanged with too few pairs.
+    """
+    T = np.asarray(T_init, dtype=float)
+    o = np.asarray(viewpoint, dtype=float)
+    R, t = T[:3, :3], T[:3, 3]
+    c0, _ = surface.closest((scene_pts - t) @ R)
+    near = np.linalg.norm((scene_pts - t) @ R - c0, axis=1) < 2.0 * cfg.surface_max_distance_m
+    Q = scene_pts[near]
+    if len(Q) < 20:
+        return T, 0, False
+    d = Q - o
+    rho = np.linalg.norm(d, axis=1)
+    dirs = d / rho[:, None]
+    centre = surface.centre
+    S, S_inv = translation(-centre), translation(centre)
+    Tc = S @ T @ S_inv
+    max_cos = np.cos(np.radians(cfg.ray_max_incidence_deg))
+    it, converged = 0, False
+
+    def evaluate(Tc_):
+        """Pairs at pose Tc_: indices, hit points (centred), normals, residuals, incidence."""
+        t_hit, n = _hits(surface, o, dirs, S_inv @ Tc_ @ S)
+        cos = -np.einsum("ij,ij->i", n, dirs)
+        ok = np.isfinite(t_hit) & (cos > max_cos)
+        ok &= np.abs(t_hit - rho) * np.maximum(cos, 1e-6) < cfg.surface_max_distance_m
+        idx = np.flatnonzero(ok)
+        h = o + t_hit[idx, None] * dirs[idx] - centre
+        r = (rho[idx] - t_hit[idx]) * cos[idx]  # n . (h - q): > 0 when q lies behind
+        inc = np.degrees(np.arccos(np.clip(cos[idx], 0.0, 1.0)))
+        return idx, h, n[idx], r, inc
+
+    for it in range(1, cfg.ray_iterations + 1):
+        idx, h, n, r, inc = evaluate(Tc)
+        if len(idx) < 20:
+            return S_inv @ Tc @ S, it, False
+        sig = band_spread(r, inc, cfg.ray_min_sigma_m)
+        w = kernels.weights(cfg.kernel, r / sig, TUKEY_SIGMAS) / sig**2
+        used = int(np.count_nonzero(w))
+        if used < 6:
+            return S_inv @ Tc @ S, it, False
+        J = np.hstack([np.cross(h, n), n])  # d r / d(omega, v) as the hit follows the surface
+        Jw = J * w[:, None]
+        H, g = J.T @ Jw, Jw.T @ r
+        if it == 1 and log.isEnabledFor(logging.DEBUG):
+            sd = np.sqrt(np.abs(np.diag(np.linalg.pinv(H))))
+            log.debug("ray refinement: %d pairs; standard error rot %s deg, trans %s mm", used,
+                      np.round(np.degrees(sd[:3]), 4), np.round(sd[3:] * 1e3, 4))
+        H, g = without_weak(H, g, h, used, cfg.surface_min_information)
+        # Gauss-Newton on the pairs of this pose, re-paired at the next: a cost test across
+        # poses would compare different pairings (rays that change faces at edges jump).
+        delta = clamped_step(-np.linalg.solve(H + 1e-9 * np.trace(H) * np.eye(6), g))
+        Tc = twist_to_matrix(delta) @ Tc
+        if (np.linalg.norm(delta[3:]) < cfg.translation_epsilon_m
+                and np.linalg.norm(delta[:3]) < cfg.rotation_epsilon_rad):
+            converged = True
+            break
+    log.debug("ray refinement: %d scene points near the part, %d iterations%s", len(Q), it,
+              "" if converged else " (no convergence)")
+    return S_inv @ Tc @ S, it, converged
