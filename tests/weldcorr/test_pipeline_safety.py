@@ -1,0 +1,54 @@
+"""Two ±150 mm scenes that once gave accepted wrong corrections (found outside the benchmark's
+seeds): a local fit 8.5 degrees / 29 mm off with fitness 0.72, and one 1 degree / 3.4 mm off that
+the refinements could correct but a 2 mm guard refused. Both must now end at the true pose."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from weldcorr.config.pipeline import PipelineConfig
+from weldcorr.pipeline import PartModel, run_alignment
+
+#: The true correction of both scenes (yaw 20.3 deg, a ±150 mm displacement), base frame.
+C_TRUE = np.array([[0.9380314278477154, -0.3465501989178137, 0.0, -0.06864877126597499],
+                   [0.3465501989178137, 0.9380314278477154, 0.0, -0.23729217532328364],
+                   [0.0, 0.0, 1.0, -0.0004783029204538708],
+                   [0.0, 0.0, 0.0, 1.0]])
+
+
+def _config() -> PipelineConfig:
+    return PipelineConfig.model_validate({"filters": {"roi": {"margin_m": 0.22}}})
+
+
+@pytest.mark.parametrize("seed", [5001, 5002])
+def test_formerly_accepted_wrong_scenes_end_at_the_true_pose(tmp_path, seed):
+    from cad.scene import load_scene, write_scene
+
+    scene = load_scene(write_scene(tmp_path / "s", part="bracket", C=C_TRUE, n_frames=5,
+                                   seed=seed))
+    part = PartModel.load(scene.model_path)
+    result = run_alignment(part, scene.frames, scene.T_base_camera, _config())
+    V = part.vertices
+    err = np.linalg.norm((V @ result.correction[:3, :3].T + result.correction[:3, 3])
+                         - (V @ C_TRUE[:3, :3].T + C_TRUE[:3, 3]), axis=1)
+    assert result.accepted, result.reasons
+    assert err.max() < 0.5e-3, err.max()
+    assert result.free_space < 0.05
+
+
+def test_the_free_space_gate_refuses_the_wrong_local_fit(tmp_path):
+    """Without the global search the 8.5 degree local fit is all there is: it must be refused,
+    and the reason must say the camera sees through the part."""
+    from cad.scene import load_scene, write_scene
+
+    scene = load_scene(write_scene(tmp_path / "s", part="bracket", C=C_TRUE, n_frames=5,
+                                   seed=5002))
+    cfg = _config().model_copy(update={"registration": _config().registration.model_copy(
+        update={"global_init": _config().registration.global_init.model_copy(
+            update={"mode": "never"})})})
+    result = run_alignment(PartModel.load(scene.model_path), scene.frames,
+                           scene.T_base_camera, cfg)
+    assert not result.accepted
+    assert any("camera sees through" in r for r in result.reasons), result.reasons
+    assert result.free_space > 0.05
