@@ -95,10 +95,7 @@ def refine_along_rays(
     """
     T = np.asarray(T_init, dtype=float)
     o = np.asarray(viewpoint, dtype=float)
-    R, t = T[:3, :3], T[:3, 3]
-    c0, _ = surface.closest((scene_pts - t) @ R)
-    near = np.linalg.norm((scene_pts - t) @ R - c0, axis=1) < 2.0 * cfg.surface_max_distance_m
-    Q = scene_pts[near]
+    Q = surface.near(scene_pts, T, 2.0 * cfg.surface_max_distance_m)
     if len(Q) < 20:
         return T, 0, False
     d = Q - o

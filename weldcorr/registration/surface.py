@@ -59,6 +59,13 @@ class MeshSurface:
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
         return c, n
 
+    def near(self, pts: np.ndarray, T: np.ndarray, max_distance_m: float) -> np.ndarray:
+        """The points (N, 3, base frame) within ``max_distance_m`` of the mesh moved by T."""
+        R, t = T[:3, :3], T[:3, 3]
+        q_nom = (pts - t) @ R
+        c, _ = self.closest(q_nom)
+        return pts[np.linalg.norm(q_nom - c, axis=1) < max_distance_m]
+
     def cast(self, origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Range along unit rays from one ``origin`` (nominal frame) to the mesh (inf on a
         miss) and the hit faces' unit normals."""
@@ -135,10 +142,7 @@ def refine_to_surface(
     surface at ``T_init`` are dropped once; pairs are rebuilt every iteration.
     """
     T = np.asarray(T_init, dtype=float)
-    R, t = T[:3, :3], T[:3, 3]
-    c0, _ = surface.closest((scene_pts - t) @ R)
-    near = np.linalg.norm((scene_pts - t) @ R - c0, axis=1) < 2.0 * cfg.surface_max_distance_m
-    Qw = scene_pts[near]
+    Qw = surface.near(scene_pts, T, 2.0 * cfg.surface_max_distance_m)
     if len(Qw) < 20:
         return T, 0, False
     QN = None
