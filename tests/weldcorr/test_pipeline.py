@@ -175,3 +175,20 @@ def test_edge_filter_runs_on_calibrated_organized_frames_only(scene, aligned):
     stages: list[str] = []
     run_alignment(part, base, None, PipelineConfig(), progress=stages.append)
     assert "edges" not in stages and stages[0] == "median"
+
+
+def test_ray_refinement_inputs_can_be_chosen(scene, aligned):
+    """The ray step fits the mean of consistent frames by default; ``frames.measured`` "median"
+    fits the filtered points instead, and ``ray_refine`` off skips the step (and the mean)."""
+    part, default, _ = aligned
+    median = run_alignment(part, scene.frames, scene.T_base_camera,
+                           PipelineConfig.model_validate({"frames": {"measured": "median"}}))
+    off = run_alignment(part, scene.frames, scene.T_base_camera,
+                        PipelineConfig.model_validate({"registration": {"ray_refine": False}}))
+    assert "mean" in default.timings_ms and "mean" not in median.timings_ms
+    assert "mean" not in off.timings_ms
+    assert not np.array_equal(default.correction, median.correction)
+    assert not np.array_equal(default.correction, off.correction)
+    for result in (median, off):
+        assert result.accepted, result.reasons
+        assert vertex_errors_mm(part, result.correction, scene.C_true).max() < 2.0
