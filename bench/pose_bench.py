@@ -242,7 +242,8 @@ def run_real(quick: bool) -> list[dict]:
     models["parasaurolophus"] = (np.asarray(para.vertices), np.asarray(para.vertex_normals))
     gcfg = RegistrationConfig(
         global_init={"mode": "always", "voxel_m": 0.004, "fpfh_radius_m": 0.02,
-                     "normal_radius_m": 0.008, "attempts": 3, "max_correspondence_m": 0.006},
+                     "normal_radius_m": 0.008, "attempts": 3, "max_correspondence_m": 0.006,
+                     "yaw_starts_deg": []},  # a hand-held scan has no known "up"
     )
     for name, (P, N) in models.items():
         poses = []

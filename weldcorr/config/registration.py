@@ -58,8 +58,8 @@ class GlobalInitConfig(BaseModel):
     attempts: int = Field(default=3, ge=1, le=20, description="RANSAC restarts (new seeds)")
     polish_min_fitness: float = Field(
         default=0.5, ge=0.0, le=1.0,
-        description="a global candidate whose local fit has less fitness is judged as it is, "
-        "without the visibility and mesh refinements (they cannot rescue it; saves time)",
+        description="a global candidate whose local fit has less fitness (and is not the best "
+        "so far) is judged without the visibility and mesh refinements (saves time)",
     )
     yaw_starts_deg: tuple[float, ...] = Field(
         default=(-40.0, -20.0, 20.0, 40.0),

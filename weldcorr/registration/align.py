@@ -267,13 +267,18 @@ def align(
     t3 = time.perf_counter()
     log.info("local result fitness %.3f; global search gave %d candidates in %.0f ms",
              best.fitness, len(candidates), (t3 - t2) * 1e3)
+    best_rough = -1.0
     for T_g in candidates:
         t4 = time.perf_counter()
         fit = _local(P, N, Q, cfg, T_g, viewpoint)
         rough = _finish(fit, P, N, tree, cfg, f"global+{cfg.backend}", True, {}, viewpoint)
+        rough_fitness = float(np.nan_to_num(rough.fitness, nan=0.0))
         Pv, Nv = P, N
-        if np.nan_to_num(rough.fitness, nan=0.0) >= cfg.global_init.polish_min_fitness:
+        # refine the promising candidates, and always the best so far (a model seen from one
+        # side, such as a 360-degree scan, never reaches a high fitness)
+        if rough_fitness >= cfg.global_init.polish_min_fitness or rough_fitness > best_rough:
             fit, Pv, Nv = _polish(fit, P, N, Q, cfg, viewpoint, resample, surface, M)
+        best_rough = max(best_rough, rough_fitness)
         timings = dict(best.timings_ms, **{"global": (t3 - t2) * 1e3},
                        refine=(time.perf_counter() - t4) * 1e3)
         cand = _finish(fit, Pv, Nv, tree, cfg, f"global+{cfg.backend}", True, timings,
