@@ -36,7 +36,12 @@ def is_organized(frame: np.ndarray) -> bool:
 def finite_points(frame: np.ndarray) -> np.ndarray:
     """The frame's points with a return, ``(N, 3)`` float64 (drops NaN/inf and exact zeros)."""
     pts = np.asarray(frame).reshape(-1, 3)
-    return pts[_returns(pts)].astype(np.float64)
+    return pts[return_mask(pts)].astype(np.float64)
+
+
+def return_mask(pts: np.ndarray) -> np.ndarray:
+    """Which ``(N, 3)`` points are returns: all coordinates finite, not the all-zero point."""
+    return _returns(np.asarray(pts))
 
 
 def _pcd_layout(path: Path) -> tuple[int, int] | None:

@@ -179,8 +179,8 @@ def _in_base(frame: np.ndarray, box, T_bc: np.ndarray | None) -> tuple[np.ndarra
     idx = np.arange(len(pts))
     if box is not None and T_bc is not None:  # cheap pre-crop before the transform
         idx = np.flatnonzero(box_mask(pts, *camera_box(*box, T_bc)))
-    idx = idx[np.isfinite(pts[idx]).all(axis=1)]
-    out = pts[idx]
+    idx = idx[fr.return_mask(pts[idx])]  # NaN / inf / the all-zero point: no return
+    out = pts[idx].astype(np.float64)
     if T_bc is not None:
         out = transform_points(T_bc, out)
     if box is not None:
