@@ -108,13 +108,9 @@ def pipeline_config(set_name: str, min_constraint: float | None = None):
     ``PIPELINE_OVERRIDES`` (``--pipeline``) any others.
     """
     from weldcorr.config.pipeline import PipelineConfig
-    from weldcorr.config.registration import RegistrationConfig
 
-    cfg = PipelineConfig.model_validate(_merged(PipelineConfig().model_dump(), PIPELINE_OVERRIDES))
-    if REGISTRATION_OVERRIDES:
-        reg = RegistrationConfig.model_validate(
-            dict(cfg.registration.model_dump(), **REGISTRATION_OVERRIDES))
-        cfg = cfg.model_copy(update={"registration": reg})
+    over = _merged(PIPELINE_OVERRIDES, {"registration": REGISTRATION_OVERRIDES})
+    cfg = PipelineConfig.model_validate(_merged(PipelineConfig().model_dump(), over))
     if min_constraint is not None:
         cfg = cfg.model_copy(update={
             "gates": cfg.gates.model_copy(update={"min_constraint": min_constraint})})

@@ -39,11 +39,6 @@ def finite_points(frame: np.ndarray) -> np.ndarray:
     return pts[return_mask(pts)].astype(np.float64)
 
 
-def return_mask(pts: np.ndarray) -> np.ndarray:
-    """Which ``(N, 3)`` points are returns: all coordinates finite, not the all-zero point."""
-    return _returns(np.asarray(pts))
-
-
 def _pcd_layout(path: Path) -> tuple[int, int] | None:
     """(width, height) from a PCD header, or None when the header cannot be parsed."""
     width = height = None
@@ -122,7 +117,7 @@ def read_frame(path: str | Path) -> np.ndarray:
     return arr
 
 
-def _returns(pts: np.ndarray) -> np.ndarray:
+def return_mask(pts: np.ndarray) -> np.ndarray:
     """Mask of ``(N, 3)`` points with a return: all coordinates finite, not the all-zero point."""
     x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
     s = x + y
@@ -150,7 +145,7 @@ def median_organized(frames: Sequence[np.ndarray], min_valid: int) -> np.ndarray
     flat = [np.asarray(f, dtype=np.float32).reshape(-1, 3) for f in frames]
     H, W = np.shape(frames[0])[:2]
     F, N = len(flat), flat[0].shape[0]
-    valid = np.stack([_returns(p) for p in flat])  # (F, N)
+    valid = np.stack([return_mask(p) for p in flat])  # (F, N)
     if F == 1:
         out = flat[0].copy()
         out[~valid[0]] = np.nan
@@ -273,7 +268,7 @@ def estimate_intrinsics(
     flat = np.asarray(frame).reshape(-1, 3)
     every = np.arange(0, len(flat), 7)  # a sparse pixel subset is plenty for four numbers
     sub = flat[every].astype(np.float64)
-    ok = _returns(sub) & (sub[:, 2] > 0)
+    ok = return_mask(sub) & (sub[:, 2] > 0)
     if np.count_nonzero(ok) < 100:
         return None
     pick = every[ok]

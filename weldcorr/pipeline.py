@@ -248,7 +248,7 @@ def run_alignment(
     # organized frames, the mean of the frames consistent with the median (more information).
     measured = None
     if (cfg.frames.measured == "mean" and T_bc is not None and np.ndim(combined) == 3
-            and len(frames) > 1 and cfg.registration.ray_refine):
+            and len(frames) > 1 and cfg.registration.ray_refine and part.mesh is not None):
         with timer.stage("mean"):
             measured = transform_points(
                 T_bc, fr.consistent_mean(frames, combined, cfg.frames.consistency_m, pixels))

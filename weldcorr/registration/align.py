@@ -273,16 +273,19 @@ def align(
         fit = _local(P, N, Q, cfg, T_g, viewpoint)
         rough = _finish(fit, P, N, tree, cfg, f"global+{cfg.backend}", True, {}, viewpoint)
         rough_fitness = float(np.nan_to_num(rough.fitness, nan=0.0))
-        Pv, Nv = P, N
         # refine the promising candidates, and always the best so far (a model seen from one
         # side, such as a 360-degree scan, never reaches a high fitness)
-        if rough_fitness >= cfg.global_init.polish_min_fitness or rough_fitness > best_rough:
-            fit, Pv, Nv = _polish(fit, P, N, Q, cfg, viewpoint, resample, surface, M)
+        polish = rough_fitness >= cfg.global_init.polish_min_fitness or rough_fitness > best_rough
         best_rough = max(best_rough, rough_fitness)
+        if polish:
+            fit, Pv, Nv = _polish(fit, P, N, Q, cfg, viewpoint, resample, surface, M)
         timings = dict(best.timings_ms, **{"global": (t3 - t2) * 1e3},
                        refine=(time.perf_counter() - t4) * 1e3)
-        cand = _finish(fit, Pv, Nv, tree, cfg, f"global+{cfg.backend}", True, timings,
-                       viewpoint)
+        if polish:
+            cand = _finish(fit, Pv, Nv, tree, cfg, f"global+{cfg.backend}", True, timings,
+                           viewpoint)
+        else:  # judged as it is: the rough figures are the candidate's
+            cand = dataclasses.replace(rough, timings_ms=dict(timings, **rough.timings_ms))
         if _better(cand, best, accept):
             best = cand
         else:
