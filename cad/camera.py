@@ -19,6 +19,14 @@ from cad.raycast import raycasting_scene
 #: Centre of the work area on the table (base frame, metres); sample parts sit around it.
 WORK_AREA_CENTER_M = (0.8, 0.0, 0.0)
 
+#: Revision of what the simulated camera renders for the same seed (scenes record it, so a
+#: benchmark can tell a cached scene from an older camera): 2 = flying pixels only across real
+#: depth steps (tangent-plane test), drawn from their own random stream; 1 = flying pixels
+#: wherever a neighbour is farther by the threshold, also on one face seen at grazing incidence
+#: (kept to reproduce scenes rendered before).
+CAMERA_MODEL = 2
+CAMERA_MODELS = (1, 2)
+
 
 @dataclass(frozen=True)
 class Intrinsics:
@@ -165,9 +173,13 @@ def default_camera_pose(target_m: tuple[float, float, float] = (0.8, 0.0, 0.05),
 class DepthCamera:
     """Renders organized depth frames of meshes (base frame, metres) with a noise model."""
 
-    def __init__(self, intrinsics: Intrinsics | None = None, noise: NoiseModel | None = None):
+    def __init__(self, intrinsics: Intrinsics | None = None, noise: NoiseModel | None = None,
+                 camera_model: int = CAMERA_MODEL):
+        if camera_model not in CAMERA_MODELS:
+            raise ValueError(f"camera_model must be one of {CAMERA_MODELS}, got {camera_model}")
         self.intrinsics = intrinsics or Intrinsics.kinect_v2()
         self.noise = noise or NoiseModel.clean()
+        self.camera_model = camera_model
         rays = self.intrinsics.pixel_rays().astype(np.float32)
         self._x, self._y, self._z = (np.ascontiguousarray(rays[:, i]) for i in range(3))
 
@@ -203,8 +215,16 @@ class DepthCamera:
         hit = np.isfinite(r)
         cos_inc = np.abs(nrm[:, 0] * rays[:, 3] + nrm[:, 1] * rays[:, 4] + nrm[:, 2] * rays[:, 5])
         incidence = np.arccos(np.minimum(cos_inc, f32(1.0)))
-        if nm.flying_pixel_prob > 0:  # mixed returns between the two sides of a depth edge
-            r = self._flying_pixels(r.reshape(H, W), rng).ravel()
+        # mixed returns between the two sides of a depth edge, drawn from their own stream so
+        # that switching them on or off leaves every other draw of the frame as it is
+        if self.camera_model == 1:
+            if nm.flying_pixel_prob > 0:
+                r = self._flying_pixels_v1(r.reshape(H, W), rng).ravel()
+        else:
+            fly_rng = np.random.default_rng(int(rng.integers(2**63)))
+            if nm.flying_pixel_prob > 0:
+                r = self._flying_pixels(r.reshape(H, W), nrm.reshape(H, W, 3),
+                                        rays[:, 3:].reshape(H, W, 3), fly_rng).ravel()
         with np.errstate(invalid="ignore"):
             sigma = nm.sigma_m(np.where(hit, r * z, f32(0.0)), incidence).astype(f32)
             if np.any(sigma > 0):  # depth noise along the ray (distance, incidence)
@@ -225,11 +245,50 @@ class DepthCamera:
         pts[:, 0], pts[:, 1], pts[:, 2] = x * r, y * r, z * r
         return pts.reshape(H, W, 3)
 
-    def _flying_pixels(self, r: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Replace some depth-edge ranges by a mix toward the farther finite neighbour."""
+    def _flying_pixels(self, r: np.ndarray, normals: np.ndarray, dirs: np.ndarray,
+                       rng: np.random.Generator) -> np.ndarray:
+        """Replace some depth-edge ranges (H, W) by a mix toward the far side of the edge.
+
+        A pixel is on a depth edge when a 4-neighbour's range exceeds, by more than
+        ``edge_threshold_m``, the range at which that neighbour's ray meets this pixel's own
+        surface (the tangent plane of its hit, ``normals``; ``dirs`` the unit rays, base frame):
+        its footprint then reaches a surface behind. On one face seen at grazing incidence,
+        neighbouring ranges differ by more than the threshold too (3 mm x tan 82 deg = 21 mm at
+        1.1 m) but the neighbour lies on the same plane: a time-of-flight pixel there averages
+        a footprint symmetric about its centre and is not mixed.
+        """
         nm = self.noise
-        finite = np.where(np.isfinite(r), r, -np.inf)
-        padded = np.pad(finite, 1, constant_values=-np.inf)
+        best = np.full(r.shape, -np.inf, dtype=np.float32)  # largest excess over the plane
+        target = np.full(r.shape, np.nan, dtype=np.float32)  # that neighbour's range
+        n_d = np.einsum("ijk,ijk->ij", normals, dirs)  # this pixel's ray against its plane
+        for dy, dx in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            here = (slice(max(-dy, 0), r.shape[0] - max(dy, 0)),
+                    slice(max(-dx, 0), r.shape[1] - max(dx, 0)))
+            there = (slice(max(dy, 0), r.shape[0] + min(dy, 0)),
+                     slice(max(dx, 0), r.shape[1] + min(dx, 0)))
+            r_nb = r[there]
+            with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+                ratio = n_d[here] / np.einsum("ijk,ijk->ij", normals[here], dirs[there])
+                # a neighbour ray parallel to the plane, or meeting it behind the camera, has
+                # no prediction: nothing is mixed toward it
+                excess = np.where(ratio > 0, r_nb - r[here] * ratio, -np.inf)
+                excess = np.where(np.isfinite(r_nb) & np.isfinite(r[here]), excess, -np.inf)
+            take = excess > best[here]
+            best[here] = np.where(take, excess, best[here])
+            target[here] = np.where(take, r_nb, target[here])
+        rows, cols = np.nonzero(best > nm.edge_threshold_m)
+        fly = rng.random(len(rows)) < nm.flying_pixel_prob
+        rows, cols = rows[fly], cols[fly]
+        out = r.copy()
+        mix = rng.random(len(rows)).astype(r.dtype)
+        out[rows, cols] = r[rows, cols] + mix * (target[rows, cols] - r[rows, cols])
+        return out
+
+    def _flying_pixels_v1(self, r: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Camera model 1: a pixel whose 4-neighbour is farther by ``edge_threshold_m`` mixes
+        toward the farthest one, on one grazing face too (reproduces earlier scenes)."""
+        nm = self.noise
+        padded = np.pad(np.where(np.isfinite(r), r, -np.inf), 1, constant_values=-np.inf)
         far = np.maximum(np.maximum(padded[:-2, 1:-1], padded[2:, 1:-1]),
                          np.maximum(padded[1:-1, :-2], padded[1:-1, 2:]))
         with np.errstate(invalid="ignore"):

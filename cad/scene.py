@@ -22,7 +22,14 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from cad.camera import WORK_AREA_CENTER_M, DepthCamera, Intrinsics, NoiseModel, default_camera_pose
+from cad.camera import (
+    CAMERA_MODEL,
+    WORK_AREA_CENTER_M,
+    DepthCamera,
+    Intrinsics,
+    NoiseModel,
+    default_camera_pose,
+)
 from cad.errors import SceneError
 from cad.mesh import as_pose, load_mesh
 from cad.parts import SAMPLE_PARTS, sample_part_path
@@ -98,13 +105,15 @@ def write_scene(out_dir: str | Path, part: str | Path = "bracket", C: np.ndarray
                 units: str = "mm", T_base_camera: np.ndarray | None = None,
                 intrinsics: Intrinsics | None = None, distractors: int = 2, clamp: bool = True,
                 missing_part: bool = False, swap_part: str | None = None,
-                occlusion: float = 0.0) -> Path:
+                occlusion: float = 0.0, camera_model: int = CAMERA_MODEL) -> Path:
     """Render a scene folder (layout in this module's docstring); returns its path.
 
     ``part`` is a sample part name or a mesh file (``units``, base frame, nominal placement);
     ``C`` (4x4, default identity) moves it: measured = C · nominal. ``missing_part`` leaves the
     part out, ``swap_part`` renders that other sample part instead, ``occlusion`` (0-1) hides
     about that share of the part behind a panel; ground_truth.json always holds C.
+    ``camera_model`` picks the camera revision (``cad.camera.CAMERA_MODEL``; 1 reproduces scenes
+    rendered before flying pixels were limited to real depth steps).
     """
     out = Path(out_dir)
     if n_frames < 1:
@@ -135,8 +144,8 @@ def write_scene(out_dir: str | Path, part: str | Path = "bracket", C: np.ndarray
     if occlusion > 0 and rendered is not None:
         meshes += occluder_for(shown, meshes, occlusion, T_bc, K)
 
+    camera = DepthCamera(K, noise_model, camera_model)  # checks camera_model before writing
     out.mkdir(parents=True, exist_ok=True)
-    camera = DepthCamera(K, noise_model)
     names = []
     for i, ss in enumerate(frame_ss):
         frame = camera.render(meshes, T_bc, np.random.default_rng(ss))
@@ -154,7 +163,7 @@ def write_scene(out_dir: str | Path, part: str | Path = "bracket", C: np.ndarray
         "frames": names, "seed": seed, "rendered_part": rendered, "missing_part": missing_part,
         "swapped_part": swap_part, "occlusion": occlusion, "distractors": distractors,
         "clamp": clamp, "source_model": str(model_path), "noise": asdict(noise_model),
-        "intrinsics": asdict(K),
+        "intrinsics": asdict(K), "camera_model": camera_model,
     })
     log.info("scene %s: part %s (rendered %s), %d frames, seed %d", out, name, rendered,
              n_frames, seed)

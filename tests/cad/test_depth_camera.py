@@ -178,6 +178,47 @@ def test_flying_pixels_at_depth_edges(small_intrinsics):
     assert not np.any((none > 0.91) & (none < 1.19))
 
 
+def test_no_flying_pixels_on_one_face_seen_at_grazing_incidence(small_intrinsics):
+    """A face seen at 74-86 deg: far off, neighbouring ranges differ by more than the edge
+    threshold, yet the neighbours lie on the same plane, so nothing is mixed there."""
+    K = small_intrinsics
+    slab = trimesh.creation.box(extents=(3.0, 1.0, 0.01))
+    slab.apply_translation((0.0, 0.0, -0.005))
+    T = look_at(np.array([-2.4, 0.0, 0.25]), np.array([0.0, 0.0, 0.0]))
+    r = np.linalg.norm(DepthCamera(K).render([slab], T), axis=2)
+    padded = np.pad(np.where(np.isfinite(r), r, -np.inf), 1, constant_values=-np.inf)
+    far = np.maximum.reduce([padded[:-2, 1:-1], padded[2:, 1:-1], padded[1:-1, :-2],
+                             padded[1:-1, 2:]])
+    finite_nb = np.isfinite(np.minimum.reduce([padded[:-2, 1:-1], padded[2:, 1:-1],
+                                               padded[1:-1, :-2], padded[1:-1, 2:]]))
+    inner = np.isfinite(r) & finite_nb  # every 4-neighbour on the slab too
+    old_rule = inner & (far - r > 0.02)  # a neighbour farther by more than the threshold
+    assert old_rule.sum() > 50
+    fly = DepthCamera(K, NoiseModel(flying_pixel_prob=1.0, edge_threshold_m=0.02))
+    mixed = np.linalg.norm(fly.render([slab], T, np.random.default_rng(0)), axis=2)
+    assert np.array_equal(np.isfinite(mixed), np.isfinite(r))
+    assert not np.any(np.abs(mixed - r)[inner] > 1e-4)
+
+
+def test_flying_pixels_leave_every_other_draw_alone(small_intrinsics):
+    """Camera model 2 draws flying pixels from their own stream: switched off, the frame differs
+    only at the mixed pixels; camera model 1 (earlier scenes) shared the frame's stream."""
+    K = small_intrinsics
+    block = trimesh.creation.box(extents=(0.3, 0.3, 0.3))
+    block.apply_translation((0.0, 0.0, 0.15))
+    meshes, T = [block, _plane()], _camera_above(1.2, tilt_deg=20.0)
+    noise = NoiseModel.kinect_v2()
+    on = DepthCamera(K, noise).render(meshes, T, np.random.default_rng(3))
+    off = DepthCamera(K, NoiseModel(**{**noise.__dict__, "flying_pixel_prob": 0.0})).render(
+        meshes, T, np.random.default_rng(3))
+    same = np.all((on == off) | (np.isnan(on) & np.isnan(off)), axis=2)
+    assert 0.0 < 1.0 - same.mean() < 0.05  # a few mixed pixels, all else bit for bit
+    old_on = DepthCamera(K, noise, camera_model=1).render(meshes, T, np.random.default_rng(3))
+    assert not np.array_equal(old_on, on, equal_nan=True)
+    with pytest.raises(ValueError, match="camera_model"):
+        DepthCamera(K, noise, camera_model=7)
+
+
 def test_noise_is_independent_per_frame():
     res, _, _ = _residuals(_sigma_only(), 1.0, frames=2)
     corr = np.corrcoef(res[0], res[1])[0, 1]

@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 import trimesh
 
-from cad.camera import WORK_AREA_CENTER_M, Intrinsics, NoiseModel, default_camera_pose
+from cad.camera import (
+    CAMERA_MODEL,
+    WORK_AREA_CENTER_M,
+    Intrinsics,
+    NoiseModel,
+    default_camera_pose,
+)
 from cad.errors import SceneError
 from cad.mesh import load_mesh
 from cad.parts import sample_part_path
@@ -74,6 +80,7 @@ def test_scene_folder_layout_and_ground_truth(tmp_path):
     meta = json.loads((out / "scene.json").read_text())
     assert meta["part"] == "bracket" and meta["model"] == "model.stl" and meta["units"] == "mm"
     assert meta["frames"] == ["frame_000.npy", "frame_001.npy"] and meta["seed"] == 3
+    assert meta["camera_model"] == CAMERA_MODEL
     calib = json.loads((out / "calibration.json").read_text())["matrix"]
     np.testing.assert_allclose(calib, default_camera_pose())
     assert (out / "model.stl").read_bytes() == sample_part_path("bracket").read_bytes()
@@ -169,10 +176,12 @@ def test_write_scene_from_a_model_file_in_other_units(tmp_path):
     ({"n_frames": 0}, "n_frames"), ({"occlusion": 1.0}, "occlusion"),
     ({"swap_part": "nope"}, "swap part"), ({"part": "nope"}, "unknown sample part"),
     ({"noise": "fancy"}, "unknown noise preset"), ({"C": np.ones((4, 4))}, "rigid"),
+    ({"camera_model": 0}, "camera_model"),
 ])
 def test_write_scene_bad_input(tmp_path, kw, msg):
     with pytest.raises(ValueError, match=msg):
         write_scene(tmp_path / "s", **{"part": "bracket", **kw})
+    assert not (tmp_path / "s").exists()  # nothing half written
 
 
 def test_load_scene_errors(tmp_path):

@@ -1,6 +1,10 @@
 """Two ±150 mm scenes that once gave accepted wrong corrections (found outside the benchmark's
 seeds): a local fit 8.5 degrees / 29 mm off with fitness 0.72, and one 1 degree / 3.4 mm off that
-the refinements could correct but a 2 mm guard refused. Both must now end at the true pose."""
+the refinements could correct but a 2 mm guard refused. Both must now end at the true pose.
+
+They are rendered by the camera revision they were found with (``camera_model=1``): the same
+seeds under the current camera give other frames, on which the old settings happen to succeed.
+"""
 
 from __future__ import annotations
 
@@ -26,7 +30,7 @@ def test_formerly_accepted_wrong_scenes_end_at_the_true_pose(tmp_path, seed):
     from cad.scene import load_scene, write_scene
 
     scene = load_scene(write_scene(tmp_path / "s", part="bracket", C=C_TRUE, n_frames=5,
-                                   seed=seed))
+                                   seed=seed, camera_model=1))
     part = PartModel.load(scene.model_path)
     result = run_alignment(part, scene.frames, scene.T_base_camera, _config())
     V = part.vertices
@@ -43,7 +47,7 @@ def test_the_free_space_gate_refuses_the_wrong_local_fit(tmp_path):
     from cad.scene import load_scene, write_scene
 
     scene = load_scene(write_scene(tmp_path / "s", part="bracket", C=C_TRUE, n_frames=5,
-                                   seed=5002))
+                                   seed=5002, camera_model=1))
     cfg = _config().model_copy(update={"registration": _config().registration.model_copy(
         update={"global_init": _config().registration.global_init.model_copy(
             update={"mode": "never"})})})
