@@ -254,6 +254,34 @@ def consistent_mean(frames: Sequence[np.ndarray], median: np.ndarray,
     return out
 
 
+def nearest_neighbours(frames: Sequence[np.ndarray], pixels: np.ndarray) -> np.ndarray:
+    """(K, 4, 3): for each flat pixel index of organized frames (H, W, 3; camera coordinates,
+    metres), its 4-neighbours (up, down, left, right) as the frame point nearest the camera
+    among the frames that have a return there; NaN where none has one (or off the image).
+
+    The nearest return stands for what lies beside the pixel: a neighbour that is itself mixed
+    toward a surface behind (a flying pixel) in some frames keeps its own range in another.
+    """
+    H, W = np.shape(frames[0])[:2]
+    idx = np.asarray(pixels, dtype=np.intp)
+    rows, cols = np.divmod(idx, W)
+    out = np.full((len(idx), 4, 3), np.nan, dtype=np.float32)
+    best = np.full((len(idx), 4), np.inf, dtype=np.float32)
+    flat = [np.asarray(f, dtype=np.float32).reshape(-1, 3) for f in frames]
+    for j, (dy, dx) in enumerate(((-1, 0), (1, 0), (0, -1), (0, 1))):
+        rr, cc = rows + dy, cols + dx
+        inside = (rr >= 0) & (rr < H) & (cc >= 0) & (cc < W)
+        nb = np.where(inside, rr * W + cc, 0)
+        for f in flat:
+            p = f[nb]
+            r = np.sqrt(np.einsum("ij,ij->i", p, p))
+            with np.errstate(invalid="ignore"):
+                take = inside & (r > 0) & (r < best[:, j])  # False for NaN
+            best[take, j] = r[take]
+            out[take, j] = p[take]
+    return out
+
+
 def estimate_intrinsics(
     frame: np.ndarray, max_residual_px: float = 0.5
 ) -> tuple[float, float, float, float] | None:

@@ -246,12 +246,15 @@ def run_alignment(
             pts, pixels = pts[above], pixels[above]
     # The ray refinement fits points still on their pixels' rays (before any smoothing); from
     # organized frames, the mean of the frames consistent with the median (more information).
-    measured = None
+    measured = neighbours = None
     if (cfg.frames.measured == "mean" and T_bc is not None and np.ndim(combined) == 3
             and len(frames) > 1 and cfg.registration.ray_refine and part.mesh is not None):
         with timer.stage("mean"):
             measured = transform_points(
                 T_bc, fr.consistent_mean(frames, combined, cfg.frames.consistency_m, pixels))
+            if cfg.registration.ray_step_m > 0:  # what lies beside each: depth steps
+                nb = fr.nearest_neighbours(frames, pixels).reshape(-1, 3)
+                neighbours = transform_points(T_bc, nb).reshape(len(pixels), -1, 3)
     if flt.voxel.enabled:
         with timer.stage("voxel"):
             pts = voxel_downsample(pts, flt.voxel.size_m)
@@ -291,7 +294,7 @@ def run_alignment(
                 return part.samples_at(C, cfg.model, T_bc, intrinsics)
         reg = align(model_pts, model_nrm, pts, cfg.registration, accept=accept,
                     viewpoint=viewpoint, resample=resample, mesh=part.mesh,
-                    measured_pts=measured)
+                    measured_pts=measured, measured_neighbours=neighbours)
     with timer.stage("gates"):
         fs = free_space(reg.T)
         verdict = gates.evaluate(reg, cfg.gates, fs.share)

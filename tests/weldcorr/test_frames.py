@@ -192,3 +192,24 @@ def test_consistent_mean_leaves_out_frames_far_from_the_median():
     tight = consistent_mean(frames, median, 1e-6, pixels=np.array([0, 2, 3]))
     assert tight.shape == (2, 3)
     np.testing.assert_allclose(tight[0], median[0, 0], rtol=1e-6)
+
+
+def test_nearest_neighbours_takes_the_nearest_return_of_any_frame():
+    from weldcorr.frames import nearest_neighbours
+
+    H, W = 3, 4
+    z = np.full((H, W), 1.0, dtype=np.float32)
+    v, u = np.mgrid[0:H, 0:W].astype(np.float32)
+    a = np.stack([u * 0.01, v * 0.01, z], axis=2)
+    b = a.copy()
+    a[1, 2] = [0.02, 0.01, 1.3]  # right of pixel (1, 1): a flying pixel in frame a only ...
+    b[0, 1] = np.nan  # ... and above it: no return in frame b
+    a[2, 1] = np.nan
+    b[2, 1] = np.nan  # below it: no return in any frame
+    nb = nearest_neighbours([a, b], np.array([1 * W + 1, 0]))
+    assert nb.shape == (2, 4, 3)
+    np.testing.assert_allclose(nb[0, 0], [0.01, 0.0, 1.0])  # up: frame a's return
+    assert np.isnan(nb[0, 1]).all()  # down: none
+    np.testing.assert_allclose(nb[0, 2], [0.0, 0.01, 1.0])  # left
+    np.testing.assert_allclose(nb[0, 3], [0.02, 0.01, 1.0])  # right: b's, nearer than a's
+    assert np.isnan(nb[1, 0]).all() and np.isnan(nb[1, 2]).all()  # off the image

@@ -159,6 +159,13 @@ class RegistrationConfig(BaseModel):
         default=0.0001, gt=0.0, description="floor of the per-incidence noise spread (weights)"
     )
     ray_iterations: int = Field(default=20, ge=1, le=200)
+    ray_step_m: float = Field(
+        default=0.01, ge=0.0, le=0.5,
+        description="with the measured points' neighbours: a point beside a depth step (a "
+        "4-neighbour farther than its own surface, continued along the neighbour's ray, by "
+        "more than this) is left out of the ray fit, its return may mix in the far side "
+        "(0 = keep every point)",
+    )
     centroid_start: bool = Field(
         default=True, description="also start the coarse level with the centroids matched"
     )

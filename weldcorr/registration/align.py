@@ -130,11 +130,11 @@ def _step_size(T_a: np.ndarray, T_b: np.ndarray, P: np.ndarray) -> float:
 
 
 def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample, surface,
-            measured=None):
+            measured=None, neighbours=None):
     """Visibility refinement, then (with a mesh) the closest-point mesh step
     (``cfg.surface_refine``) and, with a viewpoint, the ray step (``cfg.ray_refine``, on the
-    ``measured`` points, else on Q). A mesh step that moves a model sample more than
-    ``cfg.surface_max_change_m`` from the ICP's pose is not used."""
+    ``measured`` points and their ``neighbours``, else on Q). A mesh step that moves a model
+    sample more than ``cfg.surface_max_change_m`` from the ICP's pose is not used."""
     fit, P, N = _refine_visible(fit, P, N, Q, cfg, viewpoint, resample)
     if surface is None or not np.isfinite(fit.T).all():
         return fit, P, N
@@ -143,8 +143,8 @@ def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample
     if cfg.surface_refine:
         steps.append(("surface", lambda T: refine_to_surface(surface, Q, T, cfg, viewpoint)))
     if cfg.ray_refine and viewpoint is not None:
-        pts = Q if measured is None else measured
-        steps.append(("ray", lambda T: refine_along_rays(surface, pts, viewpoint, T, cfg)))
+        pts, nb = (Q, None) if measured is None else (measured, neighbours)
+        steps.append(("ray", lambda T: refine_along_rays(surface, pts, viewpoint, T, cfg, nb)))
     for name, step in steps:
         T, its, conv = step(fit.T)
         moved = _step_size(icp.T, T, P)
@@ -205,6 +205,7 @@ def align(
     resample: Resample | None = None,
     mesh=None,
     measured_pts: np.ndarray | None = None,
+    measured_neighbours: np.ndarray | None = None,
 ) -> RegistrationResult:
     """Find the correction C (4x4, base frame, metres; measured = C . nominal) of a part.
 
@@ -224,7 +225,9 @@ def align(
     metres, nominal pose, base frame) enables the final scene-to-surface refinement
     (``cfg.surface_refine``) and, with a ``viewpoint``, the refinement along the camera's rays
     (``cfg.ray_refine``) on ``measured_pts`` ((K, 3) base frame: the scene points as measured,
-    each on its pixel's ray, before smoothing; default ``scene_pts``).
+    each on its pixel's ray, before smoothing; default ``scene_pts``) and, optionally,
+    ``measured_neighbours`` ((K, k, 3) base frame, NaN = none: what the camera saw beside each,
+    ``weldcorr.frames.nearest_neighbours``), so that points beside a depth step stay out of it.
     Raises ``InputError`` for malformed input.
     """
     cfg = config or RegistrationConfig()
@@ -245,12 +248,19 @@ def align(
     surface = None
     if mesh is not None and (cfg.surface_refine or (cfg.ray_refine and viewpoint is not None)):
         surface = MeshSurface.of(mesh)
-    M = None
+    M = MN = None
     if measured_pts is not None:
         M = _check("measured points", measured_pts, 0)
-        M = M[np.isfinite(M).all(axis=1)]
+        finite = np.isfinite(M).all(axis=1)
+        if measured_neighbours is not None:
+            MN = np.asarray(measured_neighbours, dtype=float)
+            if MN.ndim != 3 or MN.shape[0] != len(M) or MN.shape[2] != 3:
+                raise InputError(f"measured_neighbours must be (K, k, 3) for {len(M)} measured "
+                                 f"points, got shape {MN.shape}")
+            MN = MN[finite]
+        M = M[finite]
     fit, Pv, Nv = _polish(_local(P, N, Q, cfg, T0, viewpoint), P, N, Q, cfg, viewpoint,
-                          resample, surface, M)
+                          resample, surface, M, MN)
     t1 = time.perf_counter()
     best = _finish(fit, Pv, Nv, tree, cfg, cfg.backend, False, {"local": (t1 - t0) * 1e3},
                    viewpoint)
@@ -278,7 +288,7 @@ def align(
         polish = rough_fitness >= cfg.global_init.polish_min_fitness or rough_fitness > best_rough
         best_rough = max(best_rough, rough_fitness)
         if polish:
-            fit, Pv, Nv = _polish(fit, P, N, Q, cfg, viewpoint, resample, surface, M)
+            fit, Pv, Nv = _polish(fit, P, N, Q, cfg, viewpoint, resample, surface, M, MN)
         timings = dict(best.timings_ms, **{"global": (t3 - t2) * 1e3},
                        refine=(time.perf_counter() - t4) * 1e3)
         if polish:

@@ -79,23 +79,59 @@ def band_spread(r: np.ndarray, incidence_deg: np.ndarray, floor: float) -> np.nd
     return sig[band]
 
 
+def beside_step(neighbours: np.ndarray, origin: np.ndarray, hits: np.ndarray,
+                normals: np.ndarray, step_m: float) -> np.ndarray:
+    """Which points lie beside a depth step: a neighbour farther than the point's own surface
+    (the plane through its ray's hit ``hits`` with ``normals``), continued along the
+    neighbour's ray from ``origin``, by more than ``step_m``. ``neighbours`` (N, k, 3) (NaN =
+    none), everything in one frame, metres.
+
+    A time-of-flight pixel there can mix the far side into its return by any share: a small
+    share keeps it on its own surface for every filter, yet moves it away from the camera,
+    always the same way. One face seen at grazing incidence has far neighbours too, but on its
+    own plane, so nothing is flagged there.
+    """
+    d_nb = neighbours - origin
+    r_nb = np.linalg.norm(d_nb, axis=2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d_nb = d_nb / r_nb[..., None]
+        plane = np.einsum("ij,ij->i", normals, hits - origin)  # n . (h - o)
+        along = np.einsum("ij,ikj->ik", normals, d_nb)  # n . d_nb
+        t_plane = plane[:, None] / along  # where the neighbour's ray meets the plane
+        excess = np.where(t_plane > 0, r_nb - t_plane, -np.inf)
+        return np.any(excess > step_m, axis=1)  # False for NaN (no neighbour)
+
+
 def refine_along_rays(
     surface: MeshSurface,
     scene_pts: np.ndarray,
     viewpoint: np.ndarray,
     T_init: np.ndarray,
     cfg: RegistrationConfig,
+    neighbours: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int, bool]:
     """Refine the correction T (4x4, base frame) by fitting each measured point to the surface
     its camera ray meets (the camera centre ``viewpoint``, base frame, metres).
 
-    ``scene_pts`` are the points as measured (each on its pixel's ray: before smoothing).
+    ``scene_pts`` are the points as measured (each on its pixel's ray: before smoothing);
+    ``neighbours`` (optional, (N, k, 3) base frame, NaN = none) what the camera saw beside each
+    of them (``weldcorr.frames.nearest_neighbours``): points beside a depth step of more than
+    ``cfg.ray_step_m`` (``beside_step``) are left out of the fit.
     Returns (T, iterations, converged): converged is False when the steps did not settle within
     ``cfg.ray_iterations``, and T is unchanged with too few pairs.
     """
     T = np.asarray(T_init, dtype=float)
     o = np.asarray(viewpoint, dtype=float)
-    Q = surface.near(scene_pts, T, 2.0 * cfg.surface_max_distance_m)
+    scene_pts = np.asarray(scene_pts, dtype=float)
+    near = surface.near_mask(scene_pts, T, 2.0 * cfg.surface_max_distance_m)
+    Q = scene_pts[near]
+    NB = None
+    if neighbours is not None and cfg.ray_step_m > 0:
+        NB = np.asarray(neighbours, dtype=float)
+        if NB.ndim != 3 or NB.shape[0] != len(scene_pts) or NB.shape[2] != 3:
+            raise ValueError(f"neighbours must be (N, k, 3) for {len(scene_pts)} points, got "
+                             f"{NB.shape}")
+        NB = NB[near]
     if len(Q) < 20:
         return T, 0, False
     d = Q - o
@@ -113,6 +149,10 @@ def refine_along_rays(
         cos = -np.einsum("ij,ij->i", n, dirs)
         ok = np.isfinite(t_hit) & (cos > max_cos)
         ok &= np.abs(t_hit - rho) * np.maximum(cos, 1e-6) < cfg.surface_max_distance_m
+        if NB is not None:
+            cand = np.flatnonzero(ok)
+            hit = o + t_hit[cand, None] * dirs[cand]
+            ok[cand[beside_step(NB[cand], o, hit, n[cand], cfg.ray_step_m)]] = False
         idx = np.flatnonzero(ok)
         h = o + t_hit[idx, None] * dirs[idx] - centre
         r = (rho[idx] - t_hit[idx]) * cos[idx]  # n . (h - q): > 0 when q lies behind

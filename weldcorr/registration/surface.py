@@ -59,12 +59,16 @@ class MeshSurface:
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
         return c, n
 
-    def near(self, pts: np.ndarray, T: np.ndarray, max_distance_m: float) -> np.ndarray:
-        """The points (N, 3, base frame) within ``max_distance_m`` of the mesh moved by T."""
+    def near_mask(self, pts: np.ndarray, T: np.ndarray, max_distance_m: float) -> np.ndarray:
+        """Which points (N, 3, base frame) lie within ``max_distance_m`` of the mesh moved by T."""
         R, t = T[:3, :3], T[:3, 3]
         q_nom = (pts - t) @ R
         c, _ = self.closest(q_nom)
-        return pts[np.linalg.norm(q_nom - c, axis=1) < max_distance_m]
+        return np.linalg.norm(q_nom - c, axis=1) < max_distance_m
+
+    def near(self, pts: np.ndarray, T: np.ndarray, max_distance_m: float) -> np.ndarray:
+        """The points (N, 3, base frame) within ``max_distance_m`` of the mesh moved by T."""
+        return pts[self.near_mask(pts, T, max_distance_m)]
 
     def cast(self, origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Range along unit rays from one ``origin`` (nominal frame) to the mesh (inf on a

@@ -144,3 +144,81 @@ def test_align_uses_the_measured_points_for_the_ray_step(part, tilted):
     base = bracket().vertices
     assert vertex_errors(base, C, on.T).mean() < vertex_errors(base, C, off.T).mean()
     assert vertex_errors(base, C, on.T).max() < 0.1e-3
+
+
+def test_points_beside_a_depth_step_are_left_out():
+    """A block on a floor seen obliquely: the block's pixels next to the floor, pushed 1.5 mm
+    back along their rays (mixed with the floor behind: flying pixels a filter cannot see),
+    bias the fit; with what the camera saw beside each point they are left out."""
+    from cad.camera import DepthCamera, Intrinsics, look_at
+    from weldcorr.frames import nearest_neighbours
+
+    K = Intrinsics(320, 240, 228.4, 228.4, 159.5, 119.5)
+    block = trimesh.creation.box(extents=(0.2, 0.12, 0.1))
+    block.apply_translation((0.0, 0.0, 0.05))
+    floor = trimesh.creation.box(extents=(2.0, 2.0, 0.01))
+    floor.apply_translation((0.0, 0.0, -0.005))
+    eye = np.array([-0.45, -0.2, 0.8])
+    T_bc = look_at(eye, np.array([0.0, 0.0, 0.05]))
+    frame = DepthCamera(K).render([block, floor], T_bc)  # exact ranges
+    r = np.linalg.norm(frame, axis=2)
+    padded = np.pad(np.nan_to_num(r, nan=-np.inf), 1, constant_values=-np.inf)
+    far = np.maximum.reduce([padded[:-2, 1:-1], padded[2:, 1:-1], padded[1:-1, :-2],
+                             padded[1:-1, 2:]])
+    step = np.isfinite(r) & (far - r > 0.05)  # the block's side of its outline on the floor
+    mixed = frame.copy()
+    mixed[step] *= ((r[step] + 0.0015) / r[step])[:, None]
+    pix = np.flatnonzero(np.isfinite(mixed.reshape(-1, 3)).all(axis=1))
+    pts = mixed.reshape(-1, 3)[pix] @ T_bc[:3, :3].T + T_bc[:3, 3]
+    nb = nearest_neighbours([mixed], pix) @ T_bc[:3, :3].T + T_bc[:3, 3]
+    surface, cfg = MeshSurface.of(block), RegistrationConfig()
+    assert step.sum() > 50
+    T_plain, _, _ = refine_along_rays(surface, pts, eye, np.eye(4), cfg)
+    T_step, _, converged = refine_along_rays(surface, pts, eye, np.eye(4), cfg, nb)
+    T_off, _, _ = refine_along_rays(surface, pts, eye, np.eye(4),
+                                    cfg.model_copy(update={"ray_step_m": 0.0}), nb)
+    err = {name: vertex_errors(block.vertices, np.eye(4), T).max()
+           for name, T in (("plain", T_plain), ("step", T_step), ("off", T_off))}
+    assert converged
+    assert err["step"] < 2e-6, err
+    assert err["plain"] > 10e-6 and err["off"] == pytest.approx(err["plain"]), err
+    with pytest.raises(ValueError, match="neighbours"):
+        refine_along_rays(surface, pts, eye, np.eye(4), cfg, nb[:10])
+
+
+def test_beside_step_flags_a_surface_behind_not_one_face_at_grazing_incidence():
+    from weldcorr.registration.rays import beside_step
+
+    o = np.zeros(3)
+    hit = np.array([[0.0, 0.0, 1.0]])
+
+    def on_ray(x):  # unit ray through (x, 0, 1)
+        d = np.array([x, 0.0, 1.0])
+        return d / np.linalg.norm(d)
+
+    facing = np.array([[0.0, 0.0, -1.0]])
+    d = on_ray(0.003)
+    same = d * (1.0 / d[2])  # that neighbour's ray on the same plane z = 1
+    behind = same + d * 0.03  # 30 mm behind it
+    front = same - d * 0.03
+    nb = np.stack([same, behind, front, np.full(3, np.nan)])[None]
+    assert not beside_step(nb[:, [0, 2, 3]], o, hit, facing, 0.01)[0]
+    assert beside_step(nb, o, hit, facing, 0.01)[0]
+    assert not beside_step(nb[:, [1]], o, hit, facing, 0.05)[0]  # a step below the threshold
+    # one face seen at 86 degrees: the neighbour on it lies 40 mm farther, but on the plane
+    n = np.array([[np.sin(np.radians(86.0)), 0.0, -np.cos(np.radians(86.0))]])
+    t = float(n[0] @ hit[0]) / float(n[0] @ d)
+    assert t - np.linalg.norm(same) > 0.04
+    assert not beside_step((d * t)[None, None], o, hit, n, 0.01)[0]
+
+
+def test_align_checks_the_measured_neighbours(part, tilted):
+    from weldcorr.errors import InputError
+    from weldcorr.registration import align
+
+    _, scene = tilted
+    _, pts, normals = part
+    with pytest.raises(InputError, match="measured_neighbours"):
+        align(pts, normals, scene, RegistrationConfig(global_init={"mode": "never"}),
+              viewpoint=CAMERA, mesh=bracket(), measured_pts=scene,
+              measured_neighbours=np.zeros((3, 4, 3)))
