@@ -48,6 +48,20 @@ def rotation_error_deg(C_true: np.ndarray, C_est: np.ndarray) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0))))
 
 
+def signed_error(V: np.ndarray, C_true: np.ndarray, C_est: np.ndarray) -> dict:
+    """The estimate's error as it moves the part: rotation vector (deg, base axes) and the
+    shift of the vertices' centroid (mm, base frame); NaN for no estimate. Averaged over
+    scenes it shows a bias that the unsigned figures hide."""
+    if not np.isfinite(C_est).all():
+        return {"err_rotvec_deg": [math.nan] * 3, "err_centre_mm": [math.nan] * 3}
+    from scipy.spatial.transform import Rotation
+
+    D = C_est @ np.linalg.inv(C_true)
+    c = V.mean(axis=0) @ C_true[:3, :3].T + C_true[:3, 3]
+    return {"err_rotvec_deg": np.degrees(Rotation.from_matrix(D[:3, :3]).as_rotvec()).tolist(),
+            "err_centre_mm": ((D[:3, :3] @ c + D[:3, 3] - c) * 1e3).tolist()}
+
+
 def scene_specs(quick: bool, seed: int) -> list[dict]:
     """(set, part, C, options) of every simulated scene."""
     from cad.scene import random_displacement
@@ -121,7 +135,17 @@ def pipeline_config(set_name: str, min_constraint: float | None = None):
     return cfg
 
 
+def _cached_camera_model(folder: Path) -> int | None:
+    """The camera revision a cached scene was rendered with (1 before it was recorded), or
+    None without a scene."""
+    try:
+        return int(json.loads((folder / "scene.json").read_text()).get("camera_model", 1))
+    except (OSError, ValueError):
+        return None
+
+
 def run_simulated(spec: dict, scenes_dir: Path, min_constraint: float | None = None) -> dict:
+    from cad.camera import CAMERA_MODEL
     from cad.mesh import load_mesh
     from cad.scene import load_scene, write_scene
     from weldcorr.part_model import PartModel
@@ -129,7 +153,7 @@ def run_simulated(spec: dict, scenes_dir: Path, min_constraint: float | None = N
     from weldcorr.registration import register_point_to_point
 
     folder = scenes_dir / spec["name"]
-    if not (folder / "scene.json").is_file():
+    if _cached_camera_model(folder) != CAMERA_MODEL:  # none yet, or from an older camera
         write_scene(folder, part=spec["part"], C=spec["C"], n_frames=5, seed=spec["seed"],
                     **spec.get("opts", {}))
     scene = load_scene(folder)
@@ -157,6 +181,7 @@ def run_simulated(spec: dict, scenes_dir: Path, min_constraint: float | None = N
         "method": res.method, "used_global": bool(res.used_global),
         "mean_mm": float(err.mean()), "max_mm": float(err.max()),
         "rot_deg": rotation_error_deg(scene.C_true, res.correction),
+        **signed_error(V, scene.C_true, res.correction),
         "p2p_mean_mm": float(base_err.mean()), "p2p_max_mm": float(base_err.max()),
         "fitness": float(res.fitness), "rmse_mm": float(res.rmse_m * 1e3),
         "constraint_min": float(min(res.constraint)) if res.constraint else float("nan"),
@@ -291,6 +316,16 @@ def summarize(rows: list[dict]) -> dict:
             "median_total_ms": statistics.median(r["total_ms"] for r in rs),
             "median_cpu_ms": statistics.median(r["cpu_ms"] for r in rs),
         }
+        for part in sorted({r["part"] for r in acc if r["truth_present"]}):
+            mine = [r for r in acc if r["truth_present"] and r["part"] == part]
+            out[set_name][f"{part}_mean_rotvec_deg"] = np.round(np.mean(
+                [r["err_rotvec_deg"] for r in mine], axis=0), 4).tolist()
+            out[set_name][f"{part}_rms_rot_deg"] = round(float(np.sqrt(np.mean(
+                [r["rot_deg"] ** 2 for r in mine]))), 4)
+            out[set_name][f"{part}_mean_centre_mm"] = np.round(np.mean(
+                [r["err_centre_mm"] for r in mine], axis=0), 3).tolist()
+            out[set_name][f"{part}_rms_mean_mm"] = round(float(np.sqrt(np.mean(
+                [r["mean_mm"] ** 2 for r in mine]))), 4)
     local = [r for r in rows if r["set"] == "local" and r["accepted"]]
     if local:
         stages = sorted({k for r in local for k in r["timings_ms"]})
