@@ -175,7 +175,9 @@ def refine_along_rays(
             sd = np.sqrt(np.abs(np.diag(np.linalg.pinv(H))))
             log.debug("ray refinement: %d pairs; standard error rot %s deg, trans %s mm", used,
                       np.round(np.degrees(sd[:3]), 4), np.round(sd[3:] * 1e3, 4))
-        H, g = without_weak(H, g, h, used, cfg.surface_min_information)
+        # normalized by the total weight (not the count): with weights 1/sigma^2 the
+        # eigenvalues are then mean squared normal components, as in the surface step
+        H, g = without_weak(H, g, h, float(w.sum()), cfg.surface_min_information)
         # Gauss-Newton on the pairs of this pose, re-paired at the next: a cost test across
         # poses would compare different pairings (rays that change faces at edges jump).
         delta = clamped_step(-np.linalg.solve(H + 1e-9 * np.trace(H) * np.eye(6), g))

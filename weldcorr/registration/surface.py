@@ -121,8 +121,9 @@ def without_weak(H, g, P, n_used, min_information):
     """H and g with the weakly held directions removed (no step there).
 
     Rotations are scaled by the radius of gyration of the paired points, and the eigenvalues
-    divided by the number of pairs (as in ``quality.constraint_of_fit``): a direction below
-    ``min_information`` is held only by outliers and clutter and keeps the ICP's value.
+    divided by ``n_used``, the number of pairs or, for weighted pairs, the sum of their
+    weights (as in ``quality.constraint_of_fit``): a direction below ``min_information`` is
+    held only by outliers and clutter and keeps the ICP's value.
     """
     rg = max(float(np.sqrt(np.mean(np.sum((P - P.mean(axis=0)) ** 2, axis=1)))), 1e-6)
     D = np.diag([1.0 / rg] * 3 + [1.0] * 3)
