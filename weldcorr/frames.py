@@ -265,20 +265,21 @@ def nearest_neighbours(frames: Sequence[np.ndarray], pixels: np.ndarray) -> np.n
     H, W = np.shape(frames[0])[:2]
     idx = np.asarray(pixels, dtype=np.intp)
     rows, cols = np.divmod(idx, W)
-    out = np.full((len(idx), 4, 3), np.nan, dtype=np.float32)
-    best = np.full((len(idx), 4), np.inf, dtype=np.float32)
     flat = [np.asarray(f, dtype=np.float32).reshape(-1, 3) for f in frames]
+    depth = [f[:, 2] for f in flat]  # along one ray the nearest return has the least z
+    out = np.full((len(idx), 4, 3), np.nan, dtype=np.float32)
     for j, (dy, dx) in enumerate(((-1, 0), (1, 0), (0, -1), (0, 1))):
         rr, cc = rows + dy, cols + dx
-        inside = (rr >= 0) & (rr < H) & (cc >= 0) & (cc < W)
-        nb = np.where(inside, rr * W + cc, 0)
-        for f in flat:
-            p = f[nb]
-            r = np.sqrt(np.einsum("ij,ij->i", p, p))
-            with np.errstate(invalid="ignore"):
-                take = inside & (r > 0) & (r < best[:, j])  # False for NaN
-            best[take, j] = r[take]
-            out[take, j] = p[take]
+        inside = np.flatnonzero((rr >= 0) & (rr < H) & (cc >= 0) & (cc < W))
+        nb = rr[inside] * W + cc[inside]
+        z = np.stack([d[nb] for d in depth])  # (frames, k)
+        with np.errstate(invalid="ignore"):
+            z[~(z > 0)] = np.inf  # NaN (no return) and the all-zero point: none
+        best = np.argmin(z, axis=0)
+        best[~np.isfinite(z.min(axis=0))] = -1
+        for f, pts in enumerate(flat):
+            sel = np.flatnonzero(best == f)
+            out[inside[sel], j] = pts[nb[sel]]
     return out
 
 

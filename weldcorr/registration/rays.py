@@ -143,16 +143,22 @@ def refine_along_rays(
     max_cos = np.cos(np.radians(cfg.ray_max_incidence_deg))
     it, converged = 0, False
 
+    stepped = None  # beside a depth step: judged once, at the starting pose (steps are < 1 mm)
+
     def evaluate(Tc_):
         """Pairs at pose Tc_: indices, hit points (centred), normals, residuals, incidence."""
+        nonlocal stepped
         t_hit, n = _hits(surface, o, dirs, S_inv @ Tc_ @ S)
         cos = -np.einsum("ij,ij->i", n, dirs)
         ok = np.isfinite(t_hit) & (cos > max_cos)
         ok &= np.abs(t_hit - rho) * np.maximum(cos, 1e-6) < cfg.surface_max_distance_m
         if NB is not None:
-            cand = np.flatnonzero(ok)
-            hit = o + t_hit[cand, None] * dirs[cand]
-            ok[cand[beside_step(NB[cand], o, hit, n[cand], cfg.ray_step_m)]] = False
+            if stepped is None:
+                stepped = np.zeros(len(ok), dtype=bool)
+                cand = np.flatnonzero(ok)
+                hit = o + t_hit[cand, None] * dirs[cand]
+                stepped[cand] = beside_step(NB[cand], o, hit, n[cand], cfg.ray_step_m)
+            ok &= ~stepped
         idx = np.flatnonzero(ok)
         h = o + t_hit[idx, None] * dirs[idx] - centre
         r = (rho[idx] - t_hit[idx]) * cos[idx]  # n . (h - q): > 0 when q lies behind
