@@ -276,13 +276,7 @@ class DepthCamera:
             take = excess > best[here]
             best[here] = np.where(take, excess, best[here])
             target[here] = np.where(take, r_nb, target[here])
-        rows, cols = np.nonzero(best > nm.edge_threshold_m)
-        fly = rng.random(len(rows)) < nm.flying_pixel_prob
-        rows, cols = rows[fly], cols[fly]
-        out = r.copy()
-        mix = rng.random(len(rows)).astype(r.dtype)
-        out[rows, cols] = r[rows, cols] + mix * (target[rows, cols] - r[rows, cols])
-        return out
+        return self._mixed(r, best > nm.edge_threshold_m, target, rng)
 
     def _flying_pixels_v1(self, r: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Camera model 1: a pixel whose 4-neighbour is farther by ``edge_threshold_m`` mixes
@@ -293,10 +287,16 @@ class DepthCamera:
                          np.maximum(padded[1:-1, :-2], padded[1:-1, 2:]))
         with np.errstate(invalid="ignore"):
             edge = np.isfinite(r) & (far - r > nm.edge_threshold_m)
+        return self._mixed(r, edge, far, rng)
+
+    def _mixed(self, r: np.ndarray, edge: np.ndarray, target: np.ndarray,
+               rng: np.random.Generator) -> np.ndarray:
+        """``r`` with each ``edge`` pixel, with probability ``flying_pixel_prob``, moved by
+        U(0, 1) of the way toward its ``target`` range (all (H, W))."""
         rows, cols = np.nonzero(edge)
-        fly = rng.random(len(rows)) < nm.flying_pixel_prob
+        fly = rng.random(len(rows)) < self.noise.flying_pixel_prob
         rows, cols = rows[fly], cols[fly]
         out = r.copy()
         mix = rng.random(len(rows)).astype(r.dtype)
-        out[rows, cols] = r[rows, cols] + mix * (far[rows, cols] - r[rows, cols])
+        out[rows, cols] = r[rows, cols] + mix * (target[rows, cols] - r[rows, cols])
         return out
