@@ -44,6 +44,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--swap-part", metavar="NAME", help="render this sample part instead")
     p.add_argument("--occlude", type=float, default=0.0, metavar="SHARE",
                    help="hide about this share (0-1) of the part behind a panel")
+    p.add_argument("--camera-model", type=int, default=None, metavar="N",
+                   help="simulated camera revision (default: the current one; 1 reproduces "
+                        "scenes written before 2026-12-15, see docs/cad.md)")
     p.add_argument("--force", action="store_true", help="write into a non-empty folder")
     p.set_defaults(func=run)
 
@@ -61,6 +64,11 @@ def _check(args: argparse.Namespace) -> None:
         raise InputError("--occlude must be below 1")
     if args.distractors < 0 or args.distractors > 20:
         raise InputError("--distractors must be between 0 and 20")
+    from cad.camera import CAMERA_MODELS
+
+    if args.camera_model is not None and args.camera_model not in CAMERA_MODELS:
+        raise InputError(f"--camera-model must be one of "
+                         f"{', '.join(map(str, CAMERA_MODELS))}, got {args.camera_model}")
     if args.noise not in NOISE_CHOICES:
         raise InputError(f"--noise must be one of {', '.join(NOISE_CHOICES)}, got {args.noise!r}")
     out = Path(args.out)
@@ -75,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
     _check(args)
     import numpy as np
 
+    from cad.camera import CAMERA_MODEL
     from cad.errors import MeshError
     from cad.mesh import load_mesh
     from cad.parts import SAMPLE_PARTS, sample_part_path
@@ -103,7 +112,8 @@ def run(args: argparse.Namespace) -> int:
                           noise=args.noise, units=args.model_units,
                           distractors=args.distractors, clamp=not args.no_clamp,
                           missing_part=args.missing_part, swap_part=args.swap_part,
-                          occlusion=args.occlude)
+                          occlusion=args.occlude,
+                          camera_model=args.camera_model or CAMERA_MODEL)
     except (MeshError, ValueError) as exc:
         raise InputError(str(exc)) from exc
     except OSError as exc:

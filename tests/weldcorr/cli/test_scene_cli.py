@@ -47,6 +47,13 @@ def test_scene_from_a_model_file_and_hard_options(tmp_path, capsys):
     meta = load_scene(out).meta
     assert meta["part"] == "bracket" and meta["swapped_part"] == "pipe"
     assert meta["occlusion"] == 0.3 and meta["clamp"] is False and meta["distractors"] == 0
+    from cad.camera import CAMERA_MODEL
+
+    assert meta["camera_model"] == CAMERA_MODEL
+    old = tmp_path / "old"
+    assert main(["scene", "--part", "bracket", "--out", str(old), "--frames", "1",
+                 "--camera-model", "1"]) == 0
+    assert load_scene(old).meta["camera_model"] == 1
 
 
 @pytest.mark.parametrize("extra,msg", [
@@ -57,6 +64,7 @@ def test_scene_from_a_model_file_and_hard_options(tmp_path, capsys):
     (["--part", "bracket", "--noise", "lidar"], "--noise"),
     (["--part", "bracket", "--occlude", "1.5"], "--occlude"),
     (["--part", "bracket", "--swap-part", "nope"], "--swap-part"),
+    (["--part", "bracket", "--camera-model", "9"], "--camera-model"),
     (["--model", "MISSING.stl"], "no such file"),
     (["--model", "BAD.stl"], "not a readable mesh|empty"),
     (["--model", "BIG.stl", "--model-units", "m"], "absurd"),
