@@ -102,6 +102,9 @@ def scene_specs(quick: bool, seed: int) -> list[dict]:
 
 #: Registration settings to override (``--registration '{"surface_refine": false}'``).
 REGISTRATION_OVERRIDES: dict = {}
+#: ``--camera AZIMUTH,TILT``: the scenes' camera (cad.camera.default_camera_pose keywords);
+#: empty = the benchmark's camera (azimuth 200 deg, 30 deg from vertical).
+CAMERA: dict = {}
 #: Any pipeline settings to override, nested (``--pipeline '{"frames": {"min_valid_frames": 2}}'``).
 PIPELINE_OVERRIDES: dict = {}
 
@@ -144,8 +147,16 @@ def _cached_camera_model(folder: Path) -> int | None:
         return None
 
 
+def _cached_calibration(folder: Path) -> np.ndarray:
+    """T_base_camera of a cached scene (NaN without one)."""
+    try:
+        return np.asarray(json.loads((folder / "calibration.json").read_text())["matrix"])
+    except (OSError, ValueError, KeyError):
+        return np.full((4, 4), np.nan)
+
+
 def run_simulated(spec: dict, scenes_dir: Path, min_constraint: float | None = None) -> dict:
-    from cad.camera import CAMERA_MODEL
+    from cad.camera import CAMERA_MODEL, default_camera_pose
     from cad.mesh import load_mesh
     from cad.scene import load_scene, write_scene
     from weldcorr.part_model import PartModel
@@ -153,9 +164,11 @@ def run_simulated(spec: dict, scenes_dir: Path, min_constraint: float | None = N
     from weldcorr.registration import register_point_to_point
 
     folder = scenes_dir / spec["name"]
-    if _cached_camera_model(folder) != CAMERA_MODEL:  # none yet, or from an older camera
+    T_bc = default_camera_pose(**CAMERA) if CAMERA else default_camera_pose()
+    if (_cached_camera_model(folder) != CAMERA_MODEL  # none yet, or from an older camera
+            or not np.allclose(_cached_calibration(folder), T_bc)):  # or placed elsewhere
         write_scene(folder, part=spec["part"], C=spec["C"], n_frames=5, seed=spec["seed"],
-                    **spec.get("opts", {}))
+                    T_base_camera=T_bc, **spec.get("opts", {}))
     scene = load_scene(folder)
     part = PartModel.load(scene.model_path, units="mm")
     V = np.asarray(load_mesh(scene.model_path, "mm").vertices)
@@ -407,7 +420,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="JSON object of registration settings to override, for experiments")
     ap.add_argument("--pipeline", default="",
                     help="JSON object of pipeline settings to override (nested), for experiments")
+    ap.add_argument("--camera", default="", metavar="AZIMUTH,TILT",
+                    help="place the scenes' camera elsewhere (degrees; default 200,30, the "
+                    "benchmark's); see bench/placement.py")
     args = ap.parse_args(argv)
+    if args.camera:
+        az, tilt = (float(v) for v in args.camera.split(","))
+        CAMERA.update(azimuth_deg=az, tilt_deg=tilt)
     if args.pipeline:
         PIPELINE_OVERRIDES.update(json.loads(args.pipeline))
     if args.registration:

@@ -1,0 +1,139 @@
+"""Camera placement: how well each camera pose can hold the sample parts (``cad.placement``).
+
+For camera poses around the work area (``cad.camera.default_camera_pose``: azimuth, tilt from
+vertical, 1.1 m from the target) and each part turned by a few yaws about its nominal
+placement, the Cramér-Rao bound of the pose from 5 Kinect v2 frames: the 1-sigma rotation about
+the vertical and the 1-sigma displacement of the worst vertex. It is a bound (outlines, flying
+pixels and filters are not in it); on the benchmark's camera the local set's errors spread
+about 1.25 times wider. The issue-4 target (rotation <= 0.1 deg on every scene) needs 3 sigma
+below it.
+
+    .venv/bin/python bench/placement.py                 # ~1 min
+    .venv/bin/python bench/placement.py --tilts 30 --azimuth-step 10
+
+Writes bench/results/placement.json and placement.png and prints the best and the benchmark's
+placements.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+#: The benchmark's camera (cad.camera.default_camera_pose).
+BENCH_AZIMUTH_DEG, BENCH_TILT_DEG = 200.0, 30.0
+
+
+def holds(row: dict) -> bool:
+    """The bound allows the issue-4 target at 3 sigma: rotation 0.1 deg, worst vertex 1 mm
+    (every direction held)."""
+    return 3 * row["yaw_sd_deg"] <= 0.1 and 3 * row["vertex_sd_mm"] <= 1.0
+
+
+def sweep(parts: list[str], azimuths: list[float], tilts: list[float], yaws_deg: list[float],
+          frames: int) -> list[dict]:
+    """One row per (part, azimuth, tilt): the worst over the part's yaws of each figure."""
+    from cad.camera import WORK_AREA_CENTER_M, default_camera_pose
+    from cad.mesh import load_mesh
+    from cad.parts import sample_part_path
+    from cad.placement import pose_information
+    from cad.scene import displacement
+    from cad.scene_objects import table_meshes
+
+    rows = []
+    table = table_meshes()
+    for name in parts:
+        nominal = load_mesh(sample_part_path(name), "mm")
+        lo, hi = nominal.bounds
+        centre = ((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, 0.0)
+        moved = [nominal.copy().apply_transform(displacement(0, 0, 0, math.radians(y), centre))
+                 for y in yaws_deg]
+        for tilt in tilts:
+            for az in azimuths:
+                T = default_camera_pose(tilt_deg=tilt, azimuth_deg=az)
+                yaw_sd, vertex_sd, pixels = [], [], []
+                for mesh in moved:
+                    info = pose_information(mesh, T, frames=frames, others=table)
+                    yaw_sd.append(float(info.rotation_sd_deg[2]))
+                    vertex_sd.append(info.vertex_sd_mm(mesh.vertices))
+                    pixels.append(info.pixels)
+                rows.append({"part": name, "azimuth_deg": az, "tilt_deg": tilt,
+                             "yaw_sd_deg": max(yaw_sd), "vertex_sd_mm": max(vertex_sd),
+                             "min_pixels": min(pixels), "target": str(WORK_AREA_CENTER_M)})
+    return rows
+
+
+def plot(rows: list[dict], parts: list[str], tilts: list[float], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(parts), figsize=(6 * len(parts), 3.8), squeeze=False)
+    for ax, name in zip(axes[0], parts, strict=True):
+        for tilt in tilts:
+            mine = [r for r in rows if r["part"] == name and r["tilt_deg"] == tilt]
+            ax.plot([r["azimuth_deg"] for r in mine],
+                    [min(r["yaw_sd_deg"], 0.2) for r in mine], marker="o", ms=3,
+                    label=f"tilt {tilt:g} deg")
+        ax.axhline(0.1 / 3, color="k", lw=0.8, ls="--", label="0.1 deg / 3")
+        ax.axvline(BENCH_AZIMUTH_DEG, color="r", lw=0.8, ls=":", label="benchmark camera")
+        ax.set_title(f"{name}: 1-sigma yaw bound, worst of the yaws")
+        ax.set_xlabel("camera azimuth (deg)")
+        ax.set_ylabel("deg (clipped at 0.2)")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--parts", default="bracket,tframe")
+    ap.add_argument("--tilts", default="20,30,40,50", help="degrees from vertical")
+    ap.add_argument("--azimuth-step", type=float, default=20.0)
+    ap.add_argument("--yaws", default="-15,0,15", help="part yaws about nominal (deg)")
+    ap.add_argument("--frames", type=int, default=5)
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results"))
+    args = ap.parse_args(argv)
+    parts = [p for p in args.parts.split(",") if p]
+    tilts = [float(t) for t in args.tilts.split(",")]
+    azimuths = list(np.arange(0.0, 360.0, args.azimuth_step))
+    rows = sweep(parts, azimuths, tilts, [float(y) for y in args.yaws.split(",")],
+                 args.frames)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "placement.json").write_text(json.dumps(rows, indent=1) + "\n")
+    plot(rows, parts, tilts, out / "placement.png")
+    good_everywhere = None
+    for name in parts:
+        mine = sorted((r for r in rows if r["part"] == name), key=lambda r: r["yaw_sd_deg"])
+        good = [r for r in mine if holds(r)]
+        bench = [r for r in mine if r["azimuth_deg"] == BENCH_AZIMUTH_DEG
+                 and r["tilt_deg"] == BENCH_TILT_DEG]
+        for label, r in [*(("best", g) for g in good[:1]),
+                         *(("benchmark camera", b) for b in bench)]:
+            sys.stdout.write(f"{name:8s} {label:17s} azimuth {r['azimuth_deg']:5.0f} tilt "
+                             f"{r['tilt_deg']:4.0f}: yaw 1-sigma {r['yaw_sd_deg']:.4f} deg, "
+                             f"worst vertex 1-sigma {r['vertex_sd_mm']:.3f} mm"
+                             f"{'' if holds(r) else ' (does not hold the target)'}\n")
+        sys.stdout.write(f"{name:8s} placements that hold the target at every yaw: "
+                         f"{len(good)} of {len(mine)}\n")
+        places = {(r["tilt_deg"], r["azimuth_deg"]) for r in good}
+        good_everywhere = places if good_everywhere is None else good_everywhere & places
+    both = ", ".join(f"({t:g}, {a:g})" for t, a in sorted(good_everywhere or []))
+    sys.stdout.write(f"placements that hold it for every part (tilt, azimuth): {both}\n")
+    sys.stdout.write(f"wrote {out / 'placement.json'} and placement.png\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
