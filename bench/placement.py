@@ -5,8 +5,10 @@ vertical, 1.1 m from the target) and each part turned by a few yaws about its no
 placement, the Cramér-Rao bound of the pose from 5 Kinect v2 frames: the 1-sigma rotation about
 the vertical and the 1-sigma displacement of the worst vertex. It is a bound (outlines, flying
 pixels and filters are not in it); on the benchmark's camera the local set's errors spread
-about 1.25 times wider. The issue-4 target (rotation <= 0.1 deg on every scene) needs 3 sigma
-below it.
+about as wide as the bound. The issue-4 target (rotation <= 0.1 deg on every scene) needs 3
+sigma below it. A placement that holds the bound is a candidate, not a verdict: check it with
+``pose_bench.py --sets local,adversarial --camera AZ,TILT`` (at azimuth 260, tilt 50 the bound
+holds, yet the pipeline accepted corrections up to 10.7 mm off; docs/registration.md).
 
     .venv/bin/python bench/placement.py                 # ~1 min
     .venv/bin/python bench/placement.py --tilts 30 --azimuth-step 10
