@@ -14,9 +14,11 @@ with the hit h of that ray on the mesh at the current pose, and the residual is 
 from the tangent plane there, ``n . (h - q) = (rho - t_hit) cos(incidence)``. Its derivative
 follows the hit as the surface moves (``[h x n, n]``). Each residual is weighted by the spread
 of the residuals at its incidence (a robust spread per incidence band, measured from the data at
-every iteration), then a Tukey kernel drops clutter in front of or behind the part. The step is
-Gauss-Newton on the pairs of the current pose, re-paired at every pose, with the guards of the
-closest-point refinement (clamped steps, weakly held directions frozen).
+every iteration), then a Tukey kernel drops clutter in front of or behind the part. Points
+beside a depth step (``beside_step``, when the caller passes what the camera saw beside each)
+are left out: their returns may mix in the far side. The step is Gauss-Newton on the pairs of
+the current pose, re-paired at every pose, with the guards of the closest-point refinement
+(clamped steps, weakly held directions frozen).
 """
 
 from __future__ import annotations
