@@ -138,25 +138,21 @@ def pipeline_config(set_name: str, min_constraint: float | None = None):
     return cfg
 
 
-def _cached_camera_model(folder: Path) -> int | None:
-    """The camera revision a cached scene was rendered with (1 before it was recorded), or
-    None without a scene."""
-    try:
-        return int(json.loads((folder / "scene.json").read_text()).get("camera_model", 1))
-    except (OSError, ValueError):
-        return None
+def _cached_scene_matches(folder: Path, T_base_camera: np.ndarray) -> bool:
+    """Whether ``folder`` holds a scene rendered by the current camera model (1 before scenes
+    recorded it) from ``T_base_camera``."""
+    from cad.camera import CAMERA_MODEL
 
-
-def _cached_calibration(folder: Path) -> np.ndarray:
-    """T_base_camera of a cached scene (NaN without one)."""
     try:
-        return np.asarray(json.loads((folder / "calibration.json").read_text())["matrix"])
+        meta = json.loads((folder / "scene.json").read_text())
+        calib = np.asarray(json.loads((folder / "calibration.json").read_text())["matrix"])
     except (OSError, ValueError, KeyError):
-        return np.full((4, 4), np.nan)
+        return False
+    return meta.get("camera_model", 1) == CAMERA_MODEL and np.allclose(calib, T_base_camera)
 
 
 def run_simulated(spec: dict, scenes_dir: Path, min_constraint: float | None = None) -> dict:
-    from cad.camera import CAMERA_MODEL, default_camera_pose
+    from cad.camera import default_camera_pose
     from cad.mesh import load_mesh
     from cad.scene import load_scene, write_scene
     from weldcorr.part_model import PartModel
@@ -164,9 +160,8 @@ def run_simulated(spec: dict, scenes_dir: Path, min_constraint: float | None = N
     from weldcorr.registration import register_point_to_point
 
     folder = scenes_dir / spec["name"]
-    T_bc = default_camera_pose(**CAMERA) if CAMERA else default_camera_pose()
-    if (_cached_camera_model(folder) != CAMERA_MODEL  # none yet, or from an older camera
-            or not np.allclose(_cached_calibration(folder), T_bc)):  # or placed elsewhere
+    T_bc = default_camera_pose(**CAMERA)
+    if not _cached_scene_matches(folder, T_bc):  # none yet, an older camera, or elsewhere
         write_scene(folder, part=spec["part"], C=spec["C"], n_frames=5, seed=spec["seed"],
                     T_base_camera=T_bc, **spec.get("opts", {}))
     scene = load_scene(folder)

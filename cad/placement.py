@@ -69,7 +69,8 @@ def pose_information(part: trimesh.Trimesh, T_base_camera: np.ndarray,
     K = intrinsics or Intrinsics.kinect_v2()
     nm = noise or NoiseModel.kinect_v2()
     T = np.asarray(T_base_camera, dtype=float)
-    dirs = K.pixel_rays() @ T[:3, :3].T
+    rays_cam = K.pixel_rays()
+    dirs = rays_cam @ T[:3, :3].T
     scene = raycasting_scene([part, *(others or [])])
     t_hit, normals, geometry = cast(scene, T[:3, 3].astype(np.float32),
                                     dirs.astype(np.float32))
@@ -81,7 +82,7 @@ def pose_information(part: trimesh.Trimesh, T_base_camera: np.ndarray,
     keep = cos > math.cos(math.radians(max_incidence_deg))
     t, d, n, cos = t[keep], d[keep], n[keep], cos[keep]
     incidence = np.arccos(np.clip(cos, 0.0, 1.0))
-    z = t * (K.pixel_rays()[on_part][keep][:, 2])  # depth along the optical axis
+    z = t * rays_cam[on_part][keep][:, 2]  # depth along the optical axis
     returns = frames * (1.0 - nm.dropout_probability(incidence))
     sigma_n = nm.sigma_m(z, incidence) * cos / np.sqrt(np.maximum(returns, 1e-9))
     w = np.where(returns >= 1.0, 1.0 / np.maximum(sigma_n, 1e-9) ** 2, 0.0)

@@ -38,17 +38,12 @@ def free_space_violation(points_base: np.ndarray, normals_base: np.ndarray,
     T_cb = np.linalg.inv(np.asarray(T_base_camera, dtype=float))
     p = np.asarray(points_base, dtype=float) @ T_cb[:3, :3].T + T_cb[:3, 3]
     n = np.asarray(normals_base, dtype=float) @ T_cb[:3, :3].T
-    dist = np.linalg.norm(p, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        cos = -np.einsum("ij,ij->i", n, p) / dist
-        z = p[:, 2]
-        u = np.rint(intrinsics.fx * p[:, 0] / z + intrinsics.cx)
-        v = np.rint(intrinsics.fy * p[:, 1] / z + intrinsics.cy)
-    H, W = np.shape(frame_cam)[:2]
-    ok = (z > 0) & (cos > np.cos(np.radians(max_incidence_deg)))
-    ok &= (u >= 0) & (u < W) & (v >= 0) & (v < H)
-    idx = np.flatnonzero(ok)
-    z_meas = np.asarray(frame_cam)[v[idx].astype(int), u[idx].astype(int), 2]
+        cos = -np.einsum("ij,ij->i", n, p) / np.linalg.norm(p, axis=1)
+    u, v, inside = intrinsics.project(p)  # in front of the camera and in the image
+    z = p[:, 2]
+    idx = np.flatnonzero(inside & (cos > np.cos(np.radians(max_incidence_deg))))
+    z_meas = np.asarray(frame_cam)[np.rint(v[idx]).astype(int), np.rint(u[idx]).astype(int), 2]
     seen = np.isfinite(z_meas)
     observed = int(np.count_nonzero(seen))
     violations = int(np.count_nonzero(z_meas[seen] > z[idx][seen] + tolerance_m))
