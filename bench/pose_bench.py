@@ -195,6 +195,7 @@ def run_simulated(spec: dict, scenes_dir: Path, min_constraint: float | None = N
         "constraint_min": float(min(res.constraint)) if res.constraint else float("nan"),
         "constraint": [float(v) for v in res.constraint],
         "weak": list(getattr(res, "weak", [])),
+        "peak_gain": float(res.peak.gain),
         "total_ms": total_ms, "cpu_ms": cpu_ms,
         "timings_ms": {k: float(v) for k, v in res.timings_ms.items()},
         "scene_points": len(res.scene_points), "model_points": len(res.model_points),
@@ -257,7 +258,7 @@ def run_real(quick: bool) -> list[dict]:
                      "max_mm": float(err.max()), "rot_deg": rotation_error_deg(np.eye(4), r.T),
                      "p2p_mean_mm": float(berr.mean()), "p2p_max_mm": float(berr.max()),
                      "fitness": r.fitness, "rmse_mm": r.rmse_m * 1e3, "ms": ms,
-                     "weak": list(r.constraint.weak)})
+                     "weak": list(r.constraint.weak), "peak_gain": r.peak.gain})
     a = REAL / "pcl_alignment_prerejective"
     scene = np.asarray(_load_cloud(a / "rs1.pcd").points)
     scene, _ = voxel_downsample(scene, 0.002)
@@ -288,6 +289,7 @@ def run_real(quick: bool) -> list[dict]:
             rows.append({"name": f"rs1_{name}_seed{seed}", "fitness": r.fitness,
                          "rmse_mm": r.rmse_m * 1e3, "ms": ms, "used_global": r.used_global,
                          "p2p_fitness": bfit, "weak": list(r.constraint.weak),
+                         "peak_gain": r.peak.gain,
                          "spread_mm": float(vertex_errors_mm(P, poses[0], r.T).max())})
     return rows
 

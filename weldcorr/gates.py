@@ -80,6 +80,14 @@ def evaluate(result: RegistrationResult, cfg: GatesConfig | None = None,
                 if value < cfg.min_constraint]
         if weak:
             reasons.append(f"weakly constrained (< {cfg.min_constraint:g}): " + ", ".join(weak))
+    peak = result.peak
+    if peak.checked and not _finite(peak.gain):
+        reasons.append("fitness peak is unknown (the fit could not be probed)")
+    elif peak.checked and peak.gain > cfg.max_fitness_gain:
+        reasons.append(f"not a peak of fitness: moving the part {abs(peak.step_m) * 1e3:.0f} mm "
+                       f"along one of its weakest directions ({peak.direction}) raises fitness by "
+                       f"{peak.gain:.4f} (> max {cfg.max_fitness_gain:g}): the data do not "
+                       "hold the part where the fit put it")
     if free_space is not None and _finite(free_space) and free_space > cfg.max_free_space:
         reasons.append(f"the camera sees through {100 * free_space:.1f} % of the part where the "
                        f"pose puts it (> max {100 * cfg.max_free_space:g} %)")

@@ -29,6 +29,7 @@ from weldcorr.filters.voxel import voxel_downsample
 from weldcorr.free_space import FreeSpace, free_space_violation
 from weldcorr.kuka import KukaPose, kuka_from_matrix
 from weldcorr.part_model import PartModel, intrinsics_for
+from weldcorr.registration.result import FitnessPeak
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +61,7 @@ class AlignmentResult:
     free_space: float = float("nan")  # share of the visible part the camera saw through
     method: str = ""
     used_global: bool = False
+    peak: FitnessPeak = field(default_factory=FitnessPeak.not_checked)  # probes of the fit
 
     def to_json(self) -> dict:
         """The ``weldcorr align --json`` object; non-finite figures are written as null."""
@@ -76,6 +78,7 @@ class AlignmentResult:
                 "rmse_mm": _num(self.rmse_m * 1e3),
                 "constraint": [_num(v) for v in self.constraint],
                 "free_space": _num(self.free_space),
+                "peak": self.peak.as_json(),
             },
             "timings_ms": {k: round(float(v), 3) for k, v in self.timings_ms.items()},
         }
@@ -91,6 +94,13 @@ class AlignmentResult:
         lines.append("fitness " + (f"{fit:.3f}" if fit is not None else "n/a") + ", RMSE "
                      + (f"{rmse:.2f} mm" if rmse is not None else "n/a")
                      + f", {len(self.scene_points)} scene points, {self.method or 'no fit'}")
+        pk = self.peak
+        if pk.checked and math.isfinite(pk.gain) and pk.gain <= 0:
+            lines.append(f"a peak of fitness: every probe along the weakest directions lowers "
+                         f"it (by {-pk.gain:.4f} or more)")
+        elif pk.checked and math.isfinite(pk.gain):
+            lines.append(f"NOT a peak of fitness: a probe {abs(pk.step_m) * 1e3:.0f} mm along "
+                         f"{pk.direction} raises it by {pk.gain:.4f}")
         if math.isfinite(self.free_space):
             lines.append(f"camera sees through {100 * self.free_space:.1f} % of the part "
                          "at this pose")
@@ -193,7 +203,8 @@ def _rejected(reason, timer, scene, model_pts, config) -> AlignmentResult:
     timer.ms["total"] = (time.perf_counter() - timer.start) * 1e3
     log.warning("alignment rejected before registration: %s", reason)
     return AlignmentResult(False, [reason], np.full((4, 4), np.nan), None, float("nan"),
-                           float("nan"), [float("nan")] * 6, timer.ms, scene, model_pts)
+                           float("nan"), [float("nan")] * 6, timer.ms, scene, model_pts,
+                           peak=FitnessPeak.unknown())
 
 
 def run_alignment(
@@ -317,6 +328,7 @@ def run_alignment(
         free_space=float(fs.share),
         method=reg.method,
         used_global=bool(reg.used_global),
+        peak=reg.peak,
     )
     log.info("alignment %s: kuka=%s fitness=%.3f rmse=%.2f mm method=%s reasons=%s",
              "accepted" if result.accepted else "rejected",

@@ -136,3 +136,22 @@ def test_free_space_gate_rejects_a_pose_the_camera_sees_through():
     assert evaluate(_result(), cfg, free_space=None).accepted
     assert evaluate(_result(), cfg, free_space=float("nan")).accepted
     assert not evaluate(_result(), GatesConfig(max_free_space=0.01), free_space=0.02).accepted
+
+
+def test_peak_gate_refuses_a_fit_that_a_probe_improves():
+    from dataclasses import replace
+
+    from weldcorr.registration.result import FitnessPeak
+
+    held = replace(_result(), peak=FitnessPeak(-0.012, 0.004, "translation along x"))
+    assert evaluate(held, GatesConfig()).accepted
+    slid = replace(_result(), peak=FitnessPeak(0.0063, -0.008, "translation along x"))
+    verdict = evaluate(slid, GatesConfig())
+    assert not verdict.accepted and len(verdict.reasons) == 1
+    assert "not a peak of fitness" in verdict.reasons[0]
+    assert "8 mm" in verdict.reasons[0] and "translation along x" in verdict.reasons[0]
+    assert "0.0063" in verdict.reasons[0]
+    assert evaluate(slid, GatesConfig(max_fitness_gain=0.01)).accepted  # the threshold is read
+    unknown = evaluate(replace(_result(), peak=FitnessPeak.unknown()), GatesConfig())
+    assert not unknown.accepted and "fitness peak is unknown" in unknown.reasons[0]
+    assert evaluate(replace(_result(), peak=FitnessPeak.not_checked()), GatesConfig()).accepted

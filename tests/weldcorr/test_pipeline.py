@@ -67,9 +67,12 @@ def test_to_json_is_the_align_contract(aligned):
     np.testing.assert_allclose(
         matrix_from_kuka(*(data["correction"]["kuka"][k] for k in "xyzabc")),
         result.correction, atol=1e-9)
-    assert set(data["quality"]) == {"fitness", "rmse_mm", "constraint", "free_space"}
+    assert set(data["quality"]) == {"fitness", "rmse_mm", "constraint", "free_space", "peak"}
     assert data["quality"]["rmse_mm"] == pytest.approx(result.rmse_m * 1e3)
     assert 0.0 <= data["quality"]["free_space"] < 0.05  # checked: organized, calibrated, mesh
+    peak = data["quality"]["peak"]  # every probe along the weakest directions lowers fitness
+    assert set(peak) == {"gain", "step_mm", "direction"} and peak["gain"] < 0.0
+    assert abs(peak["step_mm"]) in (4.0, 8.0)
     assert all(isinstance(v, float) for v in data["timings_ms"].values())
 
 

@@ -56,3 +56,39 @@ def test_the_free_space_gate_refuses_the_wrong_local_fit(tmp_path):
     assert not result.accepted
     assert any("camera sees through" in r for r in result.reasons), result.reasons
     assert result.free_space > 0.05
+
+
+#: A local (±50 mm) scene seen from azimuth 260 deg, 50 deg from vertical (not the benchmark's
+#: camera): the clamp hides the faces that hold the bracket along its length.
+C_CLAMPED = np.array([[0.9922657848949307, 0.12413143085797104, 0.0, -0.03040845819122802],
+                      [-0.12413143085797104, 0.9922657848949307, 0.0, 0.08961644333108976],
+                      [0.0, 0.0, 1.0, -0.0011861790372954015],
+                      [0.0, 0.0, 0.0, 1.0]])
+
+
+def test_a_fit_slid_along_the_part_is_refused_as_no_peak_of_fitness(tmp_path):
+    """Before the fitness-peak gate this scene was accepted 7.1 mm off along the bracket's
+    length (fitness 0.80, every other gate passed). It must be refused, or found."""
+    from cad.camera import default_camera_pose
+    from cad.scene import load_scene, write_scene
+
+    scene = load_scene(write_scene(tmp_path / "s", part="bracket", C=C_CLAMPED, n_frames=5,
+                                   seed=1004, T_base_camera=default_camera_pose(
+                                       azimuth_deg=260.0, tilt_deg=50.0)))
+    part = PartModel.load(scene.model_path)
+    V = part.vertices
+
+    def run(config: PipelineConfig):
+        result = run_alignment(part, scene.frames, scene.T_base_camera, config)
+        err = np.linalg.norm((V @ result.correction[:3, :3].T + result.correction[:3, 3])
+                             - (V @ C_CLAMPED[:3, :3].T + C_CLAMPED[:3, 3]), axis=1)
+        return result, float(err.max())
+
+    result, err = run(PipelineConfig())
+    assert not result.accepted or err < 1e-3, (err, result.reasons)
+    assert any("not a peak of fitness" in r for r in result.reasons), result.reasons
+    assert result.peak.gain > 0.0
+    # the gate is what refuses it: without it the same wrong fit is accepted
+    off = PipelineConfig.model_validate({"gates": {"max_fitness_gain": 1.0}})
+    unguarded, err_unguarded = run(off)
+    assert unguarded.accepted and err_unguarded > 2e-3, (err_unguarded, unguarded.reasons)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, model_validator
 
 Backend = Literal["native", "open3d", "small_gicp"]
 Kernel = Literal["tukey", "huber", "cauchy", "l2"]
@@ -165,6 +165,15 @@ class RegistrationConfig(BaseModel):
         "4-neighbour farther than its own surface, continued along the neighbour's ray, by "
         "more than this) is left out of the ray fit, its return may mix in the far side "
         "(0 = keep every point)",
+    )
+    peak_steps_m: tuple[PositiveFloat, ...] = Field(
+        default=(0.004, 0.008),
+        description="the fit is probed at +- each step along its weakest directions "
+        "(weldcorr/registration/peak.py); the gates refuse it when a probe raises fitness "
+        "(empty: no probes)",
+    )
+    peak_directions: int = Field(
+        default=2, ge=0, le=6, description="how many of the weakest eigen-directions are probed"
     )
     centroid_start: bool = Field(
         default=True, description="also start the coarse level with the centroids matched"

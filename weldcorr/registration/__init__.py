@@ -1,12 +1,13 @@
 """Registration of a part's CAD samples to the camera's cloud: the pose core's accuracy.
 
 - ``align``: robust LM ICP from the nominal pose, FPFH + RANSAC global search when needed.
-- ``RegistrationResult`` / ``Constraint``: the correction, its quality and its weak directions.
+- ``RegistrationResult`` / ``Constraint`` / ``FitnessPeak``: the correction, its quality, its weak
+  directions and whether the fit is a peak of fitness along them.
 - ``register_point_to_point``: the plain ICP baseline the benchmark compares against.
 """
 
 from weldcorr.registration.align import align
 from weldcorr.registration.baseline import register_point_to_point
-from weldcorr.registration.result import Constraint, RegistrationResult
+from weldcorr.registration.result import Constraint, FitnessPeak, RegistrationResult
 
-__all__ = ["align", "register_point_to_point", "Constraint", "RegistrationResult"]
+__all__ = ["align", "register_point_to_point", "Constraint", "FitnessPeak", "RegistrationResult"]

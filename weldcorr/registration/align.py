@@ -12,9 +12,11 @@ from scipy.spatial import cKDTree
 
 from weldcorr.config.registration import RegistrationConfig
 from weldcorr.errors import InputError
+from weldcorr.registration.geometry import transform
 from weldcorr.registration.global_init import global_candidates, yaw_starts
 from weldcorr.registration.native import LocalFit, register_native
-from weldcorr.registration.quality import constraint_of_fit, fitness_rmse
+from weldcorr.registration.peak import fitness_peak
+from weldcorr.registration.quality import constraint_of_fit, fitness_rmse, inlier_share
 from weldcorr.registration.rays import refine_along_rays
 from weldcorr.registration.result import Constraint, RegistrationResult
 from weldcorr.registration.surface import MeshSurface, refine_to_surface
@@ -176,9 +178,18 @@ def _finish(fit: LocalFit, P, N, tree, cfg, method, used_global, timings,
     _, _, inliers, _ = fitness_rmse(P[facing], N[facing], tree, T, cfg.fitness_tolerance_m,
                                     cfg.num_threads)
     constraint = constraint_of_fit(P[facing], N[facing], T, inliers, cfg.weak_constraint)
+
+    def fitness_at(T_probe: np.ndarray) -> float:  # the same figure as above, at another pose
+        seen = _facing(P, N, T_probe, viewpoint, cfg.fitness_max_incidence_deg)
+        if np.count_nonzero(seen) < 10:
+            seen[:] = True
+        return inlier_share(P[seen], tree, T_probe, cfg.fitness_tolerance_m, cfg.num_threads)
+
+    peak = fitness_peak(fitness_at, T, fitness, constraint, transform(T, P[seen]),
+                        cfg.peak_steps_m, cfg.peak_directions)
     timings = dict(timings, quality=(time.perf_counter() - t0) * 1e3)
     return RegistrationResult(T, fitness, rmse, constraint, method, fit.iterations, used_global,
-                              timings, fit.converged, centre)
+                              timings, fit.converged, centre, peak)
 
 
 def _better(a: RegistrationResult, b: RegistrationResult, accept: Accept | None) -> bool:

@@ -31,6 +31,16 @@ def fitness_rmse(
     return float(fitness), rmse, inl, idx
 
 
+def inlier_share(model_pts: np.ndarray, tree: cKDTree, T: np.ndarray, tolerance_m: float,
+                 workers: int = 1) -> float:
+    """The fitness of ``fitness_rmse`` alone (share of moved model points with a scene point
+    within ``tolerance_m``), without the RMSE: for probes of many poses."""
+    if not len(model_pts):
+        return 0.0
+    d, _ = tree.query(transform(T, model_pts), distance_upper_bound=tolerance_m, workers=workers)
+    return float(np.count_nonzero(np.isfinite(d)) / len(model_pts))
+
+
 def constraint_of_fit(
     model_pts: np.ndarray,
     model_normals: np.ndarray,
@@ -63,6 +73,7 @@ def constraint_of_fit(
         radius_m=radius,
         threshold=threshold,
         n_points=len(p),
+        centre_m=p.mean(axis=0),
     )
 
 
@@ -85,4 +96,4 @@ def name_direction(v: np.ndarray) -> str:
     return f"{word} ({u[0]:+.2f}, {u[1]:+.2f}, {u[2]:+.2f})"
 
 
-__all__ = ["fitness_rmse", "constraint_of_fit", "name_direction", "DIRECTIONS"]
+__all__ = ["fitness_rmse", "inlier_share", "constraint_of_fit", "name_direction", "DIRECTIONS"]

@@ -38,6 +38,7 @@ class Constraint:
     radius_m: float
     threshold: float
     n_points: int = 0  # matched model points the information matrix was built from
+    centre_m: np.ndarray | None = None  # rotations are about this point (base frame, fitted)
 
     @property
     def min_eigenvalue(self) -> float:
@@ -53,6 +54,41 @@ class Constraint:
         """A constraint that fails every gate (NaN everywhere), for failed registrations."""
         nan6 = tuple([float("nan")] * 6)
         return cls(nan6, np.full((6, 6), np.nan), nan6, ("unknown",), float("nan"), threshold)
+
+
+@dataclass(frozen=True)
+class FitnessPeak:
+    """The largest fitness gain of the probes (negative: the fit is a peak of fitness).
+
+    ``gain``: fitness at the best probe minus fitness at the fit (share of model points, NaN
+    when it could not be probed); ``step_m``: that probe's signed step (metres: how far it moved
+    the model's points, RMS); ``direction``: the probed direction's name; ``checked``:
+    False when probing was switched off (the gate then leaves it out).
+    """
+
+    gain: float
+    step_m: float
+    direction: str
+    checked: bool = True
+
+    @classmethod
+    def unknown(cls) -> FitnessPeak:
+        """A peak that fails its gate (NaN gain): the fit or its constraint is not finite."""
+        return cls(float("nan"), float("nan"), "unknown")
+
+    @classmethod
+    def not_checked(cls) -> FitnessPeak:
+        """Probing switched off (``RegistrationConfig.peak_steps_m`` empty)."""
+        return cls(float("nan"), float("nan"), "not checked", checked=False)
+
+    def as_json(self) -> dict:
+        """``{"gain", "step_mm", "direction"}`` with non-finite figures as None."""
+        def num(x: float) -> float | None:
+            return float(x) if np.isfinite(x) else None
+
+        step = num(self.step_m)
+        return {"gain": num(self.gain), "step_mm": None if step is None else step * 1e3,
+                "direction": self.direction}
 
 
 @dataclass(frozen=True)
@@ -76,6 +112,7 @@ class RegistrationResult:
     timings_ms: dict[str, float] = field(default_factory=dict)
     converged: bool = True
     centre_m: np.ndarray | None = None  # the model's centroid at the nominal pose, base frame
+    peak: FitnessPeak = field(default_factory=FitnessPeak.not_checked)
 
     @property
     def translation_m(self) -> float:

@@ -1,0 +1,82 @@
+"""Is the fit a peak of fitness? Probes along the fit's weakest directions.
+
+A pose the data hold sits on a peak of fitness: move the part a few millimetres along any
+direction, its weakest included, and fewer model points stay near the scene. A fit that slid
+along a weakly held direction into a wrong minimum of the ICP cost does not: moving it on, or
+back, along that direction raises fitness. (Seen with the camera at azimuth 260°, 50° from
+vertical: a clamp hides the faces that hold a bracket along its length, the fit stops 7-10 mm
+along it with every other gate passed, and fitness rises when the part is moved back.)
+
+``fitness_peak`` moves the fitted pose along each of the weakest eigen-directions of the fit's
+information matrix (``Constraint``), both ways, far enough that the model's points move by each
+step (RMS), and reports the largest fitness gain. Cheap: one nearest-neighbour query per probe,
+no refit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from weldcorr.registration.geometry import rotation_from_vector
+from weldcorr.registration.quality import name_direction
+from weldcorr.registration.result import Constraint, FitnessPeak
+
+
+def moved_along(T: np.ndarray, direction: np.ndarray, step: float, centre_m: np.ndarray,
+                radius_m: float) -> np.ndarray:
+    """The pose T moved by ``step`` along a 6-vector ``direction`` of a ``Constraint``.
+
+    ``direction``: rotation (scaled by ``radius_m``) then translation; the rotation is about
+    ``centre_m`` (base frame, the fitted model's centroid). Returns M @ T (4x4).
+    """
+    u = np.asarray(direction, dtype=float)
+    R = rotation_from_vector(u[:3] * step / radius_m)
+    c = np.asarray(centre_m, dtype=float)
+    M = np.eye(4)
+    M[:3, :3] = R
+    M[:3, 3] = c - R @ c + u[3:] * step
+    return M @ T
+
+
+def rms_motion(points_m: np.ndarray, direction: np.ndarray, centre_m: np.ndarray,
+               radius_m: float) -> float:
+    """RMS distance (m) the points move per unit step along ``direction`` (first order)."""
+    u = np.asarray(direction, dtype=float)
+    d = np.cross(u[:3] / radius_m, np.asarray(points_m) - centre_m) + u[3:]
+    return float(np.sqrt(np.mean(np.einsum("ij,ij->i", d, d))))
+
+
+def fitness_peak(fitness_at: Callable[[np.ndarray], float], T: np.ndarray, fitness: float,
+                 constraint: Constraint, points_m: np.ndarray, steps_m: Sequence[float],
+                 directions: int) -> FitnessPeak:
+    """Probe the fit ``T`` (4x4, base frame) along its ``directions`` weakest eigen-directions,
+    by motions that move the model ``points_m`` ((N, 3), base frame, at the fitted pose) by ±
+    each of ``steps_m`` (RMS). ``fitness_at(T)`` is the fitness of a pose, ``fitness`` the
+    fit's own. Unknown when the fit, its fitness or its constraint is not finite."""
+    if not steps_m or directions < 1:
+        return FitnessPeak.not_checked()
+    U = np.asarray(constraint.eigenvectors, dtype=float)
+    centre, radius = constraint.centre_m, constraint.radius_m
+    if (not np.isfinite(T).all() or not np.isfinite(fitness) or U.shape != (6, 6)
+            or not np.isfinite(U).all() or centre is None or not np.isfinite(centre).all()
+            or not np.isfinite(radius) or radius <= 0.0 or len(points_m) == 0):
+        return FitnessPeak.unknown()
+    best = FitnessPeak(-np.inf, 0.0, "none")
+    for i in range(min(directions, 6)):
+        per_unit = rms_motion(points_m, U[:, i], centre, radius)
+        if not np.isfinite(per_unit) or per_unit <= 0.0:
+            return FitnessPeak.unknown()
+        for step in steps_m:
+            for signed in (-step, step):
+                Td = moved_along(T, U[:, i], signed / per_unit, centre, radius)
+                gain = float(fitness_at(Td)) - fitness
+                if not np.isfinite(gain):
+                    return FitnessPeak.unknown()
+                if gain > best.gain:
+                    best = FitnessPeak(gain, signed, name_direction(U[:, i]))
+    return best
+
+
+__all__ = ["fitness_peak", "moved_along", "rms_motion"]
