@@ -6,12 +6,16 @@ placement, the Cramér-Rao bound of the pose from 5 Kinect v2 frames: the 1-sigm
 the vertical and the 1-sigma displacement of the worst vertex. It is a bound (outlines, flying
 pixels and filters are not in it); on the benchmark's camera the local set's errors spread
 about as wide as the bound. The issue-4 target (rotation <= 0.1 deg on every scene) needs 3
-sigma below it. A placement that holds the bound is a candidate, not a verdict: check it with
-``pose_bench.py --sets local,adversarial --camera AZ,TILT`` (at azimuth 260, tilt 50 the bound
-holds, yet the pipeline accepted corrections up to 10.7 mm off; docs/registration.md).
+sigma below it. Only the table hides the part unless ``--clamps K`` adds, per yaw, K toggle
+clamps as the benchmark's scenes place them (``cad.scene_objects.clamp_for``, seeds 0..K-1;
+the worst is kept). A placement that holds the bound is a candidate, not a verdict: check it
+with ``pose_bench.py --sets local,adversarial --camera AZ,TILT`` (at azimuth 260, tilt 50 the
+table-only bound holds, yet a clamp hid the faces that hold the bracket along its length, and
+before the fitness-peak gate corrections up to 10.7 mm off were accepted; docs/registration.md).
 
     .venv/bin/python bench/placement.py                 # ~1 min
     .venv/bin/python bench/placement.py --tilts 30 --azimuth-step 10
+    .venv/bin/python bench/placement.py --clamps 3      # with the scenes' clamps, ~3 min
 
 Writes bench/results/placement.json and placement.png and prints the best and the benchmark's
 placements.
@@ -41,14 +45,15 @@ def holds(row: dict) -> bool:
 
 
 def sweep(parts: list[str], azimuths: list[float], tilts: list[float], yaws_deg: list[float],
-          frames: int) -> list[dict]:
-    """One row per (part, azimuth, tilt): the worst over the part's yaws of each figure."""
+          frames: int, clamps: int = 0) -> list[dict]:
+    """One row per (part, azimuth, tilt): the worst over the part's yaws (and, with
+    ``clamps``, over that many clamp layouts per yaw) of each figure."""
     from cad.camera import WORK_AREA_CENTER_M, default_camera_pose
     from cad.mesh import load_mesh
     from cad.parts import sample_part_path
     from cad.placement import pose_information
     from cad.scene import displacement
-    from cad.scene_objects import table_meshes
+    from cad.scene_objects import clamp_for, table_meshes
 
     rows = []
     table = table_meshes()
@@ -58,18 +63,23 @@ def sweep(parts: list[str], azimuths: list[float], tilts: list[float], yaws_deg:
         centre = ((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, 0.0)
         moved = [nominal.copy().apply_transform(displacement(0, 0, 0, math.radians(y), centre))
                  for y in yaws_deg]
+        layouts = [[table] if clamps == 0 else
+                   [table + clamp_for(mesh, np.random.default_rng(k)) for k in range(clamps)]
+                   for mesh in moved]
         for tilt in tilts:
             for az in azimuths:
                 T = default_camera_pose(tilt_deg=tilt, azimuth_deg=az)
                 yaw_sd, vertex_sd, pixels = [], [], []
-                for mesh in moved:
-                    info = pose_information(mesh, T, frames=frames, others=table)
-                    yaw_sd.append(float(info.rotation_sd_deg[2]))
-                    vertex_sd.append(info.vertex_sd_mm(mesh.vertices))
-                    pixels.append(info.pixels)
+                for mesh, around in zip(moved, layouts, strict=True):
+                    for others in around:
+                        info = pose_information(mesh, T, frames=frames, others=others)
+                        yaw_sd.append(float(info.rotation_sd_deg[2]))
+                        vertex_sd.append(info.vertex_sd_mm(mesh.vertices))
+                        pixels.append(info.pixels)
                 rows.append({"part": name, "azimuth_deg": az, "tilt_deg": tilt,
                              "yaw_sd_deg": max(yaw_sd), "vertex_sd_mm": max(vertex_sd),
-                             "min_pixels": min(pixels), "target": str(WORK_AREA_CENTER_M)})
+                             "min_pixels": min(pixels), "clamps": clamps,
+                             "target": str(WORK_AREA_CENTER_M)})
     return rows
 
 
@@ -104,13 +114,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--azimuth-step", type=float, default=20.0)
     ap.add_argument("--yaws", default="-15,0,15", help="part yaws about nominal (deg)")
     ap.add_argument("--frames", type=int, default=5)
+    ap.add_argument("--clamps", type=int, default=0,
+                    help="clamp layouts per yaw that may hide the part (0: the table only)")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results"))
     args = ap.parse_args(argv)
     parts = [p for p in args.parts.split(",") if p]
     tilts = [float(t) for t in args.tilts.split(",")]
     azimuths = list(np.arange(0.0, 360.0, args.azimuth_step))
+    if args.clamps < 0:
+        ap.error("--clamps must be 0 or more")
     rows = sweep(parts, azimuths, tilts, [float(y) for y in args.yaws.split(",")],
-                 args.frames)
+                 args.frames, args.clamps)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "placement.json").write_text(json.dumps(rows, indent=1) + "\n")

@@ -42,3 +42,19 @@ def test_more_frames_less_noise_and_a_face_turned_toward_the_camera_hold_more():
     above = pose_information(box, look_at(np.array([0.0, 0.0, 1.0]), np.array([0, 0, 0.05])),
                              K, NoiseModel.kinect_v2())
     assert np.isinf(above.rotation_sd_deg[2])
+
+
+def test_an_occluder_in_front_of_the_only_face_that_holds_a_direction_frees_it():
+    """A box seen from -x and above: only its -x end face holds it along x. A panel standing
+    between that face and the camera (as a clamp's post can) leaves x unbounded."""
+    box = trimesh.creation.box(extents=(0.2, 0.12, 0.1))
+    box.apply_translation((0.0, 0.0, 0.05))
+    T = look_at(np.array([-0.8, 0.0, 0.6]), np.array([0.0, 0.0, 0.05]))
+    free = pose_information(box, T, K, NoiseModel.kinect_v2())
+    assert np.isfinite(free.translation_sd_mm[0])
+    panel = trimesh.creation.box(extents=(0.01, 0.3, 0.25))
+    panel.apply_translation((-0.2, 0.0, 0.125))  # in front of the end face, lower than the top
+    hidden = pose_information(box, T, K, NoiseModel.kinect_v2(), others=[panel])
+    assert hidden.pixels < free.pixels
+    assert np.isinf(hidden.translation_sd_mm[0]) or (
+        hidden.translation_sd_mm[0] > 20 * free.translation_sd_mm[0])
