@@ -83,11 +83,12 @@ def evaluate(result: RegistrationResult, cfg: GatesConfig | None = None,
     peak = result.peak
     if peak.checked and not _finite(peak.gain):
         reasons.append("fitness peak is unknown (the fit could not be probed)")
-    elif peak.checked and peak.gain > cfg.max_fitness_gain:
+    elif peak.checked and (peak.gain >= 0.0 or -peak.gain < cfg.min_fitness_drop):
         reasons.append(f"not a peak of fitness: moving the part {abs(peak.step_m) * 1e3:.0f} mm "
-                       f"along one of its weakest directions ({peak.direction}) raises fitness by "
-                       f"{peak.gain:.4f} (> max {cfg.max_fitness_gain:g}): the data do not "
-                       "hold the part where the fit put it")
+                       f"along one of its weakest directions ({peak.direction}) changes fitness "
+                       f"by {peak.gain:+.4f} (each probe must lower it by at least "
+                       f"{cfg.min_fitness_drop:g}): the data do not hold the part where the fit "
+                       "put it")
     if free_space is not None and _finite(free_space) and free_space > cfg.max_free_space:
         reasons.append(f"the camera sees through {100 * free_space:.1f} % of the part where the "
                        f"pose puts it (> max {100 * cfg.max_free_space:g} %)")

@@ -95,12 +95,12 @@ class AlignmentResult:
                      + (f"{rmse:.2f} mm" if rmse is not None else "n/a")
                      + f", {len(self.scene_points)} scene points, {self.method or 'no fit'}")
         pk = self.peak
-        if pk.checked and math.isfinite(pk.gain) and pk.gain <= 0:
-            lines.append(f"a peak of fitness: every probe along the weakest directions lowers "
-                         f"it (by {-pk.gain:.4f} or more)")
+        if pk.checked and math.isfinite(pk.gain) and pk.gain < 0:
+            lines.append(f"every probe along the weakest directions lowers fitness (by "
+                         f"{-pk.gain:.4f} or more)")
         elif pk.checked and math.isfinite(pk.gain):
             lines.append(f"NOT a peak of fitness: a probe {abs(pk.step_m) * 1e3:.0f} mm along "
-                         f"{pk.direction} raises it by {pk.gain:.4f}")
+                         f"{pk.direction} changes it by {pk.gain:+.4f}")
         if math.isfinite(self.free_space):
             lines.append(f"camera sees through {100 * self.free_space:.1f} % of the part "
                          "at this pose")

@@ -150,8 +150,13 @@ def test_peak_gate_refuses_a_fit_that_a_probe_improves():
     assert not verdict.accepted and len(verdict.reasons) == 1
     assert "not a peak of fitness" in verdict.reasons[0]
     assert "8 mm" in verdict.reasons[0] and "translation along x" in verdict.reasons[0]
-    assert "0.0063" in verdict.reasons[0]
-    assert evaluate(slid, GatesConfig(max_fitness_gain=0.01)).accepted  # the threshold is read
+    assert "+0.0063" in verdict.reasons[0] and "at least 0.001" in verdict.reasons[0]
+    flat = replace(_result(), peak=FitnessPeak(0.0, 0.008, "rotation about z"))
+    assert not evaluate(flat, GatesConfig()).accepted  # a probe that loses nothing: not held
+    barely = replace(_result(), peak=FitnessPeak(-0.0005, 0.004, "translation along x"))
+    assert not evaluate(barely, GatesConfig()).accepted
+    assert evaluate(barely, GatesConfig(min_fitness_drop=0.0)).accepted  # the threshold is read
+    assert not evaluate(flat, GatesConfig(min_fitness_drop=0.0)).accepted  # 0: strictly lower
     unknown = evaluate(replace(_result(), peak=FitnessPeak.unknown()), GatesConfig())
     assert not unknown.accepted and "fitness peak is unknown" in unknown.reasons[0]
     assert evaluate(replace(_result(), peak=FitnessPeak.not_checked()), GatesConfig()).accepted

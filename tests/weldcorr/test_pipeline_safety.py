@@ -88,7 +88,7 @@ def test_a_fit_slid_along_the_part_is_refused_as_no_peak_of_fitness(tmp_path):
     assert not result.accepted or err < 1e-3, (err, result.reasons)
     assert any("not a peak of fitness" in r for r in result.reasons), result.reasons
     assert result.peak.gain > 0.0
-    # the gate is what refuses it: without it the same wrong fit is accepted
-    off = PipelineConfig.model_validate({"gates": {"max_fitness_gain": 1.0}})
+    # the gate is what refuses it: without the probes the same wrong fit is accepted
+    off = PipelineConfig.model_validate({"registration": {"peak_steps_m": []}})
     unguarded, err_unguarded = run(off)
     assert unguarded.accepted and err_unguarded > 2e-3, (err_unguarded, unguarded.reasons)

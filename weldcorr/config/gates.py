@@ -32,9 +32,9 @@ class GatesConfig(BaseModel):
         default=10.0, gt=0.0,
         description="a measurement this far behind a model point sees through it",
     )
-    max_fitness_gain: float = Field(
-        default=0.0, ge=-1.0, le=1.0,
-        description="largest fitness gain allowed when the fit is moved a few mm along one of "
-        "its weakest directions (a held fit is a peak: moving it lowers fitness; see "
-        "weldcorr/registration/peak.py)",
+    min_fitness_drop: float = Field(
+        default=0.001, ge=0.0, le=1.0,
+        description="each probe of the fit (moved a few mm along one of its weakest directions) "
+        "must lower fitness, and by at least this: a held fit is a peak of fitness (see "
+        "weldcorr/registration/peak.py; 0.001 is 3 of 3000 model samples)",
     )

@@ -18,7 +18,7 @@ from weldcorr.registration.native import LocalFit, register_native
 from weldcorr.registration.peak import fitness_peak
 from weldcorr.registration.quality import constraint_of_fit, fitness_rmse, inlier_share
 from weldcorr.registration.rays import refine_along_rays
-from weldcorr.registration.result import Constraint, RegistrationResult
+from weldcorr.registration.result import Constraint, FitnessPeak, RegistrationResult
 from weldcorr.registration.surface import MeshSurface, refine_to_surface
 from weldcorr.registration.visibility import visible_mask
 
@@ -164,7 +164,8 @@ def _finish(fit: LocalFit, P, N, tree, cfg, method, used_global, timings,
     T, centre = fit.T, P.mean(axis=0)
     if not np.isfinite(T).all():
         return RegistrationResult(T, float("nan"), float("nan"), Constraint.unknown(),
-                                  method, fit.iterations, used_global, timings, False, centre)
+                                  method, fit.iterations, used_global, timings, False, centre,
+                                  FitnessPeak.unknown())
     # A surface turned away (or seen too obliquely to return light) cannot count against the fit.
     seen = _facing(P, N, T, viewpoint, cfg.fitness_max_incidence_deg)
     if np.count_nonzero(seen) < 10:
@@ -253,7 +254,8 @@ def align(
         log.warning("scene has %d finite points: nothing to register", len(Q))
         nan = np.full((4, 4), np.nan)
         return RegistrationResult(nan, 0.0, float("nan"), Constraint.unknown(cfg.weak_constraint),
-                                  cfg.backend, 0, False, {}, False, P.mean(axis=0))
+                                  cfg.backend, 0, False, {}, False, P.mean(axis=0),
+                                  FitnessPeak.unknown())
     t0 = time.perf_counter()
     tree = cKDTree(Q)
     surface = None
