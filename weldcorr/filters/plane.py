@@ -2,8 +2,10 @@
 
 A plane counts as the support only if it is close to the expected orientation (base z up by
 default) and passes near the part's nominal bottom, so a large flat face of the part itself is
-never mistaken for the table; such a plane is set aside and the search goes on. Points on the
-support and on its far side are removed. Base frame, metres.
+never mistaken for the table; such a plane is set aside and the search goes on. The support
+found is refit by least squares to all points near it until that set settles, so the same
+points give the same plane (Open3D's RANSAC is not repeatable). Points on the support and on
+its far side are removed. Base frame, metres.
 """
 
 from __future__ import annotations
@@ -33,9 +35,34 @@ class Plane:
 def _fit(points: np.ndarray) -> tuple[np.ndarray, float]:
     """Least-squares plane through points: (unit normal, d)."""
     c = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
-    n = vt[2]
+    X = points - c
+    _, vectors = np.linalg.eigh(X.T @ X)  # ascending: the normal is the least spread
+    n = vectors[:, 0]
     return n, -float(n @ c)
+
+
+def _settle(points: np.ndarray, n: np.ndarray, d: float, distance_m: float,
+            rounds: int = 10) -> tuple[np.ndarray, float, int]:
+    """Refit the plane by least squares to all ``points`` within ``distance_m`` until that set
+    stops changing: (unit normal, d, inlier count), the normal's side kept.
+
+    Open3D's RANSAC is not repeatable (its threads draw in any order, whatever the seed), and
+    its plane comes from a subsample; the settled plane is the same from any nearby start, so the
+    same frames give the same correction.
+    """
+    inl = np.abs(points @ n + d) <= distance_m
+    for _ in range(rounds):
+        if np.count_nonzero(inl) < 3:
+            break
+        n2, d2 = _fit(points[inl])
+        if float(n2 @ n) < 0:
+            n2, d2 = -n2, -d2
+        n, d = n2, d2
+        now = np.abs(points @ n + d) <= distance_m
+        if np.array_equal(now, inl):
+            break
+        inl = now
+    return n, d, int(np.count_nonzero(inl))
 
 
 def find_support_plane(
@@ -88,7 +115,7 @@ def find_support_plane(
         if reference_point is not None:
             ok &= abs(float(n @ np.asarray(reference_point) + d)) <= max_offset_m
         if ok:
-            count = int(np.count_nonzero(np.abs(pts @ n + d) <= distance_m))
+            n, d, count = _settle(pts, n, d, distance_m)
             log.debug("support plane n=%s d=%.4f (%d points, attempt %d)", n, d, count, attempt)
             return Plane(n, d, count)
         log.debug("plane n=%s d=%.4f is not the support; set aside", n, d)

@@ -64,3 +64,22 @@ def test_tilted_table_is_found_without_expected_normal():
                                part_point=R @ np.array([0, 0, 0.02]))
     assert plane is not None
     np.testing.assert_allclose(np.abs(plane.normal), np.abs(R[:, 2]), atol=1e-2)
+
+
+def test_the_plane_is_the_same_whatever_the_ransac_draws():
+    """RANSAC's own plane depends on its draws (and Open3D's threads draw in any order); the
+    settled least-squares plane does not, so the same frames give the same correction."""
+    rng = np.random.default_rng(3)
+    table, top, side = _table_and_box(rng, n_table=20000)
+    pts = np.vstack([table, top, side])
+    planes = [find_support_plane(pts, 0.0025, reference_point=np.array([0, 0, 0.0]),
+                                 part_point=np.array([0, 0, 0.02]), seed=s) for s in range(6)]
+    assert all(p is not None for p in planes)
+    for p in planes[1:]:
+        assert np.array_equal(p.normal, planes[0].normal) and p.d == planes[0].d
+        assert p.inliers == planes[0].inliers
+    n, d = planes[0].normal, planes[0].d  # and it is the least-squares plane of its inliers
+    inl = np.abs(pts @ n + d) <= 0.0025
+    c = pts[inl].mean(axis=0)
+    assert abs(float(n @ c + d)) < 1e-12
+    assert np.count_nonzero(inl) == planes[0].inliers
