@@ -168,9 +168,9 @@ class RegistrationConfig(BaseModel):
     )
     peak_steps_m: tuple[PositiveFloat, ...] = Field(
         default=(0.004, 0.008),
-        description="the fit is probed at +- each step along its weakest directions "
-        "(weldcorr/registration/peak.py); the gates refuse it when a probe raises fitness "
-        "(empty: no probes)",
+        description="the fit is moved both ways along its weakest directions so that its "
+        "points move each step (RMS; weldcorr/registration/peak.py); the gates refuse it "
+        "unless every probe lowers fitness by gates.min_fitness_drop (empty: no probes)",
     )
     peak_directions: int = Field(
         default=2, ge=0, le=6, description="how many of the weakest eigen-directions are probed"

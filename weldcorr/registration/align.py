@@ -80,6 +80,15 @@ def _facing(P, N, T, viewpoint, max_incidence_deg: float = 90.0) -> np.ndarray:
     return cos > np.cos(np.radians(max_incidence_deg))
 
 
+def _counted(P, N, T, viewpoint, max_incidence_deg: float = 90.0) -> np.ndarray:
+    """The model points a quality figure counts at pose T: those ``_facing`` the camera, or
+    all of them when fewer than 10 do."""
+    mask = _facing(P, N, T, viewpoint, max_incidence_deg)
+    if np.count_nonzero(mask) < 10:
+        mask[:] = True
+    return mask
+
+
 def _refine_visible(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint,
                     resample: Resample | None = None):
     """Model samples still visible at the found pose, and the fine levels re-run with them.
@@ -167,24 +176,18 @@ def _finish(fit: LocalFit, P, N, tree, cfg, method, used_global, timings,
                                   method, fit.iterations, used_global, timings, False, centre,
                                   FitnessPeak.unknown())
     # A surface turned away (or seen too obliquely to return light) cannot count against the fit.
-    seen = _facing(P, N, T, viewpoint, cfg.fitness_max_incidence_deg)
-    if np.count_nonzero(seen) < 10:
-        seen[:] = True
+    seen = _counted(P, N, T, viewpoint, cfg.fitness_max_incidence_deg)
     fitness, rmse, _, _ = fitness_rmse(P[seen], N[seen], tree, T, cfg.fitness_tolerance_m,
                                        cfg.num_threads)
     # The constraint counts every matched model point that faces the camera, however obliquely.
-    facing = _facing(P, N, T, viewpoint)
-    if np.count_nonzero(facing) < 10:
-        facing[:] = True
+    facing = _counted(P, N, T, viewpoint)
     _, _, inliers, _ = fitness_rmse(P[facing], N[facing], tree, T, cfg.fitness_tolerance_m,
                                     cfg.num_threads)
     constraint = constraint_of_fit(P[facing], N[facing], T, inliers, cfg.weak_constraint)
 
     def fitness_at(T_probe: np.ndarray) -> float:  # the same figure as above, at another pose
-        seen = _facing(P, N, T_probe, viewpoint, cfg.fitness_max_incidence_deg)
-        if np.count_nonzero(seen) < 10:
-            seen[:] = True
-        return inlier_share(P[seen], tree, T_probe, cfg.fitness_tolerance_m, cfg.num_threads)
+        counted = _counted(P, N, T_probe, viewpoint, cfg.fitness_max_incidence_deg)
+        return inlier_share(P[counted], tree, T_probe, cfg.fitness_tolerance_m, cfg.num_threads)
 
     peak = fitness_peak(fitness_at, T, fitness, constraint, transform(T, P[seen]),
                         cfg.peak_steps_m, cfg.peak_directions)

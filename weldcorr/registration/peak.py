@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from weldcorr.registration.geometry import rotation_from_vector
+from weldcorr.registration.geometry import translation, twist_to_matrix
 from weldcorr.registration.quality import name_direction
 from weldcorr.registration.result import Constraint, FitnessPeak
 
@@ -31,13 +31,10 @@ def moved_along(T: np.ndarray, direction: np.ndarray, step: float, centre_m: np.
     ``direction``: rotation (scaled by ``radius_m``) then translation; the rotation is about
     ``centre_m`` (base frame, the fitted model's centroid). Returns M @ T (4x4).
     """
-    u = np.asarray(direction, dtype=float)
-    R = rotation_from_vector(u[:3] * step / radius_m)
+    u = np.asarray(direction, dtype=float) * step
     c = np.asarray(centre_m, dtype=float)
-    M = np.eye(4)
-    M[:3, :3] = R
-    M[:3, 3] = c - R @ c + u[3:] * step
-    return M @ T
+    twist = np.concatenate([u[:3] / radius_m, u[3:]])
+    return translation(c) @ twist_to_matrix(twist) @ translation(-c) @ T
 
 
 def rms_motion(points_m: np.ndarray, direction: np.ndarray, centre_m: np.ndarray,
