@@ -174,6 +174,7 @@ def run_simulated(spec: dict, scenes_dir: Path, min_constraint: float | None = N
     total_ms = (time.perf_counter() - t0) * 1e3
     cpu_ms = (time.process_time() - c0) * 1e3  # CPU time: less sensitive to a busy machine
     err = vertex_errors_mm(V, scene.C_true, res.correction)
+    bound = _bound(scene, V)
     base_err = np.full(len(V), np.inf)
     if len(res.scene_points) >= 10:
         base = register_point_to_point(res.model_points, res.scene_points, np.eye(4), 0.05, 50)
@@ -196,10 +197,35 @@ def run_simulated(spec: dict, scenes_dir: Path, min_constraint: float | None = N
         "constraint": [float(v) for v in res.constraint],
         "weak": list(getattr(res, "weak", [])),
         "peak_gain": float(res.peak.gain),
+        "sigma_mm": float(res.uncertainty.vertex_rms_mm),
+        "sigma_max_mm": float(res.uncertainty.vertex_max_mm),
+        "sigma_deg": float(res.uncertainty.rotation_deg),
+        "bound_mm": bound.vertex_rms_mm, "bound_deg": bound.rotation_deg,
         "total_ms": total_ms, "cpu_ms": cpu_ms,
         "timings_ms": {k: float(v) for k, v in res.timings_ms.items()},
         "scene_points": len(res.scene_points), "model_points": len(res.model_points),
     }
+
+
+def _bound(scene, V: np.ndarray):
+    """The Cramér-Rao bound of the scene's true pose (``cad.placement.pose_information``: every
+    pixel that sees the part past the scene's clamp, distractors and occluder, its noise model,
+    its frames), in the figures of ``weldcorr``'s uncertainty: what no estimator beats. NaN
+    figures where the named part is not in the scene."""
+    from cad.camera import Intrinsics, NoiseModel
+    from cad.placement import pose_information
+    from cad.scene import scene_meshes
+    from weldcorr.registration.uncertainty import Uncertainty, from_covariance
+
+    part, others = scene_meshes(scene)
+    if part is None:
+        return Uncertainty.unknown()
+    m = scene.meta
+    K = Intrinsics(**m["intrinsics"]) if "intrinsics" in m else None
+    noise = NoiseModel(**m["noise"]) if "noise" in m else None
+    info = pose_information(part, scene.T_base_camera, K, noise, len(scene.frames), others)
+    C = scene.C_true
+    return from_covariance(info.covariance, info.centre_m, V @ C[:3, :3].T + C[:3, 3])
 
 
 def _load_cloud(path: Path):
@@ -325,6 +351,9 @@ def summarize(rows: list[dict]) -> dict:
                                      and r["p2p_max_mm"] <= TARGET_MAX_MM for r in rs),
             "median_total_ms": statistics.median(r["total_ms"] for r in rs),
             "median_cpu_ms": statistics.median(r["cpu_ms"] for r in rs),
+            "refused_uncertain": sum(any(x.startswith("uncertain") for x in r["reasons"])
+                                     for r in rs),
+            **_calibration(rs),
         }
         for part in sorted({r["part"] for r in acc if r["truth_present"]}):
             mine = [r for r in acc if r["truth_present"] and r["part"] == part]
@@ -342,6 +371,27 @@ def summarize(rows: list[dict]) -> dict:
         out["stage_median_ms"] = {k: statistics.median(r["timings_ms"].get(k, 0.0)
                                                        for r in local) for k in stages}
     return out
+
+
+def _calibration(rs: list[dict]) -> dict:
+    """How the predicted uncertainty compares with the bound and with the measured errors
+    (medians and 90th percentiles over the scenes where all three are finite)."""
+    fin = [r for r in rs if r["truth_present"] and all(
+        math.isfinite(r.get(k, math.nan)) and r.get(k, 0) > 0
+        for k in ("sigma_mm", "sigma_deg", "bound_mm", "bound_deg"))]
+    if not fin:
+        return {}
+
+    def q(values, p):
+        v = sorted(values)
+        return round(v[min(len(v) - 1, int(p * len(v)))], 2)
+
+    ratio = [r["sigma_mm"] / r["bound_mm"] for r in fin]
+    err = [r["mean_mm"] / r["sigma_mm"] for r in fin]
+    rot = [r["rot_deg"] / r["sigma_deg"] for r in fin]
+    return {"sigma_over_bound_median": q(ratio, 0.5), "sigma_over_bound_p90": q(ratio, 0.9),
+            "mean_err_over_sigma_median": q(err, 0.5), "mean_err_over_sigma_p90": q(err, 0.9),
+            "rot_err_over_sigma_median": q(rot, 0.5), "rot_err_over_sigma_p90": q(rot, 0.9)}
 
 
 SWEEP = (0.0, 1e-4, 5e-4, 1e-3, 2e-3, 5e-3, 1e-2, 2e-2)
@@ -440,7 +490,8 @@ def main(argv: list[str] | None = None) -> int:
         flag = "ACC" if r["accepted"] else "rej"
         print(f"{r['name']:<28} {flag} mean {r['mean_mm']:7.3f} max {r['max_mm']:7.3f} mm "
               f"rot {r['rot_deg']:6.3f} deg | p2p max {r['p2p_max_mm']:7.2f} | fit "
-              f"{r['fitness']:.2f} rmse {r['rmse_mm']:.2f} | {r['total_ms']:5.0f} ms "
+              f"{r['fitness']:.2f} rmse {r['rmse_mm']:.2f} | sigma {r['sigma_mm']:.3f} mm "
+              f"{r['sigma_deg']:.3f} deg (bound {r['bound_mm']:.3f}) | {r['total_ms']:5.0f} ms "
               f"(cpu {r['cpu_ms']:5.0f}) "
               f"{r['method']} {'; '.join(r['reasons'])[:80]}", flush=True)
     real = run_real(args.quick) if "real" in sets else []

@@ -129,20 +129,10 @@ def write_scene(out_dir: str | Path, part: str | Path = "bracket", C: np.ndarray
     K = intrinsics or Intrinsics.kinect_v2()
     name, model_path, nominal = _resolve_part(part, units)
 
-    layout_ss, *frame_ss = np.random.SeedSequence(seed).spawn(n_frames + 1)
-    layout_rng = np.random.default_rng(layout_ss)
+    _, *frame_ss = np.random.SeedSequence(seed).spawn(n_frames + 1)
     rendered = None if missing_part else (swap_part or name)
-    measured = nominal.copy().apply_transform(C)  # where the named part actually is
-    shown = (load_mesh(sample_part_path(swap_part), "mm").apply_transform(C)
-             if swap_part and not missing_part else measured)
-    meshes = table_meshes()
-    if rendered is not None:
-        meshes.append(shown)
-    if clamp:
-        meshes += clamp_for(measured, layout_rng)
-    meshes += distractors_for(measured, distractors, layout_rng)
-    if occlusion > 0 and rendered is not None:
-        meshes += occluder_for(shown, meshes, occlusion, T_bc, K)
+    meshes = _layout(nominal, C, seed, swap_part, missing_part, clamp, distractors, occlusion,
+                     T_bc, K)
 
     camera = DepthCamera(K, noise_model, camera_model)  # checks camera_model before writing
     out.mkdir(parents=True, exist_ok=True)
@@ -168,6 +158,46 @@ def write_scene(out_dir: str | Path, part: str | Path = "bracket", C: np.ndarray
     log.info("scene %s: part %s (rendered %s), %d frames, seed %d", out, name, rendered,
              n_frames, seed)
     return out
+
+
+def _layout(nominal: trimesh.Trimesh, C: np.ndarray, seed: int, swap_part: str | None,
+            missing_part: bool, clamp: bool, distractors: int, occlusion: float,
+            T_bc: np.ndarray, K: Intrinsics) -> list[trimesh.Trimesh]:
+    """Every mesh of a scene (base frame, metres): the table, the part as shown (at C; absent,
+    or the swapped part), the clamp, the distractors and the occluder, laid out from the first
+    stream of ``seed`` (the frames' noise comes from the others)."""
+    layout_ss = np.random.SeedSequence(seed).spawn(1)[0]  # the same first child as write_scene's
+    layout_rng = np.random.default_rng(layout_ss)
+    measured = nominal.copy().apply_transform(C)  # where the named part actually is
+    shown = (load_mesh(sample_part_path(swap_part), "mm").apply_transform(C)
+             if swap_part and not missing_part else measured)
+    meshes = table_meshes()
+    if not missing_part:
+        meshes.append(shown)
+    if clamp:
+        meshes += clamp_for(measured, layout_rng)
+    meshes += distractors_for(measured, distractors, layout_rng)
+    if occlusion > 0 and not missing_part:
+        meshes += occluder_for(shown, meshes, occlusion, T_bc, K)
+    return meshes
+
+
+def scene_meshes(scene: Scene) -> tuple[trimesh.Trimesh | None, list[trimesh.Trimesh]]:
+    """The meshes a scene folder was rendered from, rebuilt from its scene.json: the named part
+    at its true pose (None when it was left out or swapped) and every other mesh (table,
+    clamp, distractors, occluder, a swapped-in part). Base frame, metres."""
+    m = scene.meta
+    nominal = load_mesh(scene.model_path, str(m.get("units", "mm")))
+    intrinsics = m.get("intrinsics")
+    K = Intrinsics(**intrinsics) if isinstance(intrinsics, dict) else Intrinsics.kinect_v2()
+    missing, swap = bool(m.get("missing_part")), m.get("swapped_part")
+    meshes = _layout(nominal, scene.C_true, int(m.get("seed", 0)), swap, missing,
+                     bool(m.get("clamp", True)), int(m.get("distractors", 2)),
+                     float(m.get("occlusion", 0.0)), scene.T_base_camera, K)
+    table = len(table_meshes())
+    if missing or swap:
+        return None, meshes
+    return meshes[table], meshes[:table] + meshes[table + 1:]
 
 
 def _read_json(folder: Path, name: str) -> dict[str, Any]:

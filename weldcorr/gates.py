@@ -89,6 +89,7 @@ def evaluate(result: RegistrationResult, cfg: GatesConfig | None = None,
                        f"by {peak.gain:+.4f} (each probe must lower it by at least "
                        f"{cfg.min_fitness_drop:g}): the data do not hold the part where the fit "
                        "put it")
+    reasons += _uncertainty_reasons(result.uncertainty, cfg)
     if free_space is not None and _finite(free_space) and free_space > cfg.max_free_space:
         reasons.append(f"the camera sees through {100 * free_space:.1f} % of the part where the "
                        f"pose puts it (> max {100 * cfg.max_free_space:g} %)")
@@ -96,6 +97,29 @@ def evaluate(result: RegistrationResult, cfg: GatesConfig | None = None,
     log.info("gates: %s%s", "accepted" if verdict.accepted else "rejected",
              "" if verdict.accepted else ": " + "; ".join(reasons))
     return verdict
+
+
+def _uncertainty_reasons(u, cfg: GatesConfig) -> list[str]:
+    """The predicted standard error against its limits (left out when it was not computed)."""
+    if not u.checked:
+        return []
+    try:
+        rms, rot = float(u.vertex_rms_mm), float(u.rotation_deg)
+    except (TypeError, ValueError):
+        rms = rot = math.nan
+    if math.isnan(rms) or math.isnan(rot):
+        return ["uncertainty of the correction is unknown"]
+    if math.isinf(rms) or math.isinf(rot):
+        return ["uncertain: the measured points do not hold every direction of the pose"]
+    over = []
+    if rms > cfg.max_uncertainty_mm:
+        over.append(f"{rms:.3f} mm RMS over the part (max {cfg.max_uncertainty_mm:g} mm)")
+    if rot > cfg.max_uncertainty_deg:
+        over.append(f"{rot:.3f} deg (max {cfg.max_uncertainty_deg:g} deg)")
+    if not over:
+        return []
+    return ["uncertain: the measured points hold the part only to " + " and ".join(over)
+            + ", one standard deviation"]
 
 
 def _weak_names(c) -> list[str]:

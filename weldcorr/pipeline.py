@@ -30,6 +30,7 @@ from weldcorr.free_space import FreeSpace, free_space_violation
 from weldcorr.kuka import KukaPose, kuka_from_matrix
 from weldcorr.part_model import PartModel, intrinsics_for
 from weldcorr.registration.result import FitnessPeak
+from weldcorr.registration.uncertainty import Uncertainty
 
 log = logging.getLogger(__name__)
 
@@ -62,6 +63,7 @@ class AlignmentResult:
     method: str = ""
     used_global: bool = False
     peak: FitnessPeak = field(default_factory=FitnessPeak.not_checked)  # probes of the fit
+    uncertainty: Uncertainty = field(default_factory=Uncertainty.not_checked)  # 1 sigma
 
     def to_json(self) -> dict:
         """The ``weldcorr align --json`` object; non-finite figures are written as null."""
@@ -79,6 +81,7 @@ class AlignmentResult:
                 "constraint": [_num(v) for v in self.constraint],
                 "free_space": _num(self.free_space),
                 "peak": self.peak.as_json(),
+                "uncertainty": self.uncertainty.as_json(),
             },
             "timings_ms": {k: round(float(v), 3) for k, v in self.timings_ms.items()},
         }
@@ -101,6 +104,10 @@ class AlignmentResult:
         elif pk.checked and math.isfinite(pk.gain):
             lines.append(f"NOT a peak of fitness: a probe {abs(pk.step_m) * 1e3:.0f} mm along "
                          f"{pk.direction} changes it by {pk.gain:+.4f}")
+        u = self.uncertainty
+        if u.checked and math.isfinite(u.vertex_rms_mm):
+            lines.append(f"uncertainty (1 sigma) {u.vertex_rms_mm:.2f} mm RMS over the part "
+                         f"(largest {u.vertex_max_mm:.2f} mm), {u.rotation_deg:.3f} deg")
         if math.isfinite(self.free_space):
             lines.append(f"camera sees through {100 * self.free_space:.1f} % of the part "
                          "at this pose")
@@ -204,7 +211,7 @@ def _rejected(reason, timer, scene, model_pts, config) -> AlignmentResult:
     log.warning("alignment rejected before registration: %s", reason)
     return AlignmentResult(False, [reason], np.full((4, 4), np.nan), None, float("nan"),
                            float("nan"), [float("nan")] * 6, timer.ms, scene, model_pts,
-                           peak=FitnessPeak.unknown())
+                           peak=FitnessPeak.unknown(), uncertainty=Uncertainty.unknown())
 
 
 def run_alignment(
@@ -329,6 +336,7 @@ def run_alignment(
         method=reg.method,
         used_global=bool(reg.used_global),
         peak=reg.peak,
+        uncertainty=reg.uncertainty,
     )
     log.info("alignment %s: kuka=%s fitness=%.3f rmse=%.2f mm method=%s reasons=%s",
              "accepted" if result.accepted else "rejected",

@@ -204,3 +204,31 @@ def test_load_scene_errors(tmp_path):
     (out / "ground_truth.json").unlink()
     with pytest.raises(SceneError, match="missing ground_truth.json"):
         load_scene(out)
+
+
+@pytest.mark.parametrize("opts", [{}, {"occlusion": 0.5}, {"swap_part": "tframe"}])
+def test_scene_meshes_rebuild_what_was_rendered(tmp_path, opts):
+    """A clean frame rendered again from the rebuilt meshes is the scene's frame, pixel for
+    pixel (same clamp, distractors and occluder from the scene's seed)."""
+    from cad.camera import DepthCamera
+    from cad.scene import scene_meshes
+
+    C = displacement(0.02, -0.01, 0.0, math.radians(12.0))
+    folder = write_scene(tmp_path / "s", part="bracket", C=C, n_frames=1, seed=17,
+                         noise="clean", intrinsics=SMALL, **opts)
+    scene = load_scene(folder)
+    part, others = scene_meshes(scene)
+    if "swap_part" in opts:
+        assert part is None  # the named part is not in the scene
+    else:
+        truth = load_mesh(sample_part_path("bracket"), "mm").apply_transform(C)
+        np.testing.assert_allclose(part.vertices, truth.vertices, atol=1e-9)
+    frame = DepthCamera(SMALL).render(([] if part is None else [part]) + others,
+                                      scene.T_base_camera)
+    np.testing.assert_array_equal(np.isnan(frame), np.isnan(scene.frames[0]))
+    np.testing.assert_allclose(frame, scene.frames[0], atol=1e-6, equal_nan=True)
+    moved = scene_meshes(load_scene(write_scene(tmp_path / "t", part="bracket", C=C, n_frames=1,
+                                                seed=18, noise="clean", intrinsics=SMALL,
+                                                **opts)))[1]
+    assert not all(np.array_equal(a.vertices, b.vertices) for a, b in zip(others, moved,
+                                                                          strict=True))

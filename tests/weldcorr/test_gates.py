@@ -160,3 +160,28 @@ def test_peak_gate_refuses_a_fit_that_a_probe_improves():
     unknown = evaluate(replace(_result(), peak=FitnessPeak.unknown()), GatesConfig())
     assert not unknown.accepted and "fitness peak is unknown" in unknown.reasons[0]
     assert evaluate(replace(_result(), peak=FitnessPeak.not_checked()), GatesConfig()).accepted
+
+
+def test_uncertainty_gate_refuses_a_pose_the_data_hold_too_loosely():
+    from dataclasses import replace
+
+    from weldcorr.registration.uncertainty import Uncertainty
+
+    cfg = GatesConfig(max_uncertainty_mm=0.15, max_uncertainty_deg=0.06)
+    tight = replace(_result(), uncertainty=Uncertainty(0.02, 0.08, 0.11))
+    assert evaluate(tight, cfg).accepted
+    loose = evaluate(replace(_result(), uncertainty=Uncertainty(0.071, 0.22, 0.29)), cfg)
+    assert not loose.accepted and len(loose.reasons) == 1
+    assert loose.reasons[0].startswith("uncertain:")
+    assert "0.220 mm RMS over the part (max 0.15 mm)" in loose.reasons[0]
+    assert "0.071 deg (max 0.06 deg)" in loose.reasons[0]
+    only_mm = evaluate(replace(_result(), uncertainty=Uncertainty(0.02, 0.16, 0.2)), cfg)
+    assert not only_mm.accepted and "deg" not in only_mm.reasons[0]
+    assert evaluate(replace(_result(), uncertainty=Uncertainty(0.02, 0.16, 0.2)),
+                    GatesConfig(max_uncertainty_mm=0.2)).accepted  # the limit is read
+    free = evaluate(replace(_result(), uncertainty=Uncertainty(math.inf, math.inf, math.inf)), cfg)
+    assert not free.accepted and "do not hold every direction" in free.reasons[0]
+    unknown = evaluate(replace(_result(), uncertainty=Uncertainty.unknown()), cfg)
+    assert not unknown.accepted and "uncertainty of the correction is unknown" in unknown.reasons
+    # not computed (no mesh or no camera: no fit along the rays): the gate does not apply
+    assert evaluate(replace(_result(), uncertainty=Uncertainty.not_checked()), cfg).accepted

@@ -67,12 +67,16 @@ def test_to_json_is_the_align_contract(aligned):
     np.testing.assert_allclose(
         matrix_from_kuka(*(data["correction"]["kuka"][k] for k in "xyzabc")),
         result.correction, atol=1e-9)
-    assert set(data["quality"]) == {"fitness", "rmse_mm", "constraint", "free_space", "peak"}
+    assert set(data["quality"]) == {"fitness", "rmse_mm", "constraint", "free_space", "peak",
+                                    "uncertainty"}
     assert data["quality"]["rmse_mm"] == pytest.approx(result.rmse_m * 1e3)
     assert 0.0 <= data["quality"]["free_space"] < 0.05  # checked: organized, calibrated, mesh
     peak = data["quality"]["peak"]  # every probe along the weakest directions lowers fitness
     assert set(peak) == {"gain", "step_mm", "direction"} and peak["gain"] < 0.0
     assert abs(peak["step_mm"]) in (4.0, 8.0)
+    u = data["quality"]["uncertainty"]  # from the fit along the camera's rays
+    assert set(u) == {"rotation_deg", "vertex_rms_mm", "vertex_max_mm"}
+    assert 0.0 < u["vertex_rms_mm"] <= u["vertex_max_mm"] < 0.2 and 0.0 < u["rotation_deg"] < 0.08
     assert all(isinstance(v, float) for v in data["timings_ms"].values())
 
 
@@ -195,3 +199,17 @@ def test_ray_refinement_inputs_can_be_chosen(scene, aligned):
     for result in (median, off):
         assert result.accepted, result.reasons
         assert vertex_errors_mm(part, result.correction, scene.C_true).max() < 2.0
+
+
+def test_a_correction_held_more_loosely_than_the_limit_is_refused(scene, aligned):
+    part, result, _ = aligned
+    u = result.uncertainty
+    cfg = PipelineConfig.model_validate({
+        "gates": {"max_uncertainty_mm": u.vertex_rms_mm * 0.9},  # just below what the data give
+        "registration": {"global_init": {"mode": "never"}}})
+    strict = run_alignment(part, scene.frames, scene.T_base_camera, cfg)
+    assert not strict.accepted
+    assert strict.reasons == [
+        f"uncertain: the measured points hold the part only to {u.vertex_rms_mm:.3f} mm RMS over "
+        f"the part (max {u.vertex_rms_mm * 0.9:g} mm), one standard deviation"]
+    np.testing.assert_allclose(strict.correction, result.correction, atol=1e-12)

@@ -153,7 +153,10 @@ def _report(out: dict[str, Any], fake: Any, cfg: Any, elapsed_s: float, C_true: 
     def fig(value: float | None, fmt: str) -> str:
         return "n/a" if value is None else format(value, fmt)
 
-    say(f"quality: fitness {fig(q['fitness'], '.3f')}, RMSE {fig(q['rmse_mm'], '.3f')} mm, "
+    u = q.get("uncertainty") or {}
+    held = (f", held to {fig(u.get('vertex_rms_mm'), '.3f')} mm / "
+            f"{fig(u.get('rotation_deg'), '.3f')} deg (1 sigma)" if u else "")
+    say(f"quality: fitness {fig(q['fitness'], '.3f')}, RMSE {fig(q['rmse_mm'], '.3f')} mm{held}, "
         f"pipeline {total_ms:.0f} ms, whole cycle over HTTP {elapsed_s * 1000:.0f} ms")
     if out["send"]:
         s = out["send"]

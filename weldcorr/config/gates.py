@@ -38,3 +38,14 @@ class GatesConfig(BaseModel):
         "must lower fitness, and by at least this: a held fit is a peak of fitness (see "
         "weldcorr/registration/peak.py; 0.001 is 3 of 3000 model samples)",
     )
+    max_uncertainty_mm: float = Field(
+        default=0.2, gt=0.0,
+        description="largest predicted standard error of the correction, RMS over the part's "
+        "vertices (1 sigma, from the information the measured points carry along the camera's "
+        "rays; see weldcorr/registration/uncertainty.py)",
+    )
+    max_uncertainty_deg: float = Field(
+        default=0.08, gt=0.0,
+        description="largest predicted standard error of the correction's rotation (1 sigma, "
+        "about the worst-held axis)",
+    )

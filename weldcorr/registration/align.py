@@ -17,9 +17,10 @@ from weldcorr.registration.global_init import global_candidates, yaw_starts
 from weldcorr.registration.native import LocalFit, register_native
 from weldcorr.registration.peak import fitness_peak
 from weldcorr.registration.quality import constraint_of_fit, fitness_rmse, inlier_share
-from weldcorr.registration.rays import refine_along_rays
+from weldcorr.registration.rays import information_along_rays, refine_along_rays
 from weldcorr.registration.result import Constraint, FitnessPeak, RegistrationResult
 from weldcorr.registration.surface import MeshSurface, refine_to_surface
+from weldcorr.registration.uncertainty import Uncertainty, from_information
 from weldcorr.registration.visibility import visible_mask
 
 log = logging.getLogger(__name__)
@@ -145,11 +146,15 @@ def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample
     """Visibility refinement, then (with a mesh) the closest-point mesh step
     (``cfg.surface_refine``) and, with a viewpoint, the ray step (``cfg.ray_refine``, on the
     ``measured`` points and their ``neighbours``, else on Q). A mesh step that moves a model
-    sample more than ``cfg.surface_max_change_m`` from the ICP's pose is not used."""
+    sample more than ``cfg.surface_max_change_m`` from the ICP's pose is not used.
+    Returns (fit, P, N, uncertainty): the uncertainty from the rays' information at the final
+    pose where the ray step ran, unknown where it could not be used, else not checked."""
     fit, P, N = _refine_visible(fit, P, N, Q, cfg, viewpoint, resample)
+    rays_due = surface is not None and cfg.ray_refine and viewpoint is not None
     if surface is None or not np.isfinite(fit.T).all():
-        return fit, P, N
+        return fit, P, N, Uncertainty.unknown() if rays_due else Uncertainty.not_checked()
     icp = fit
+    ray_used = False
     steps = []
     if cfg.surface_refine:
         steps.append(("surface", lambda T: refine_to_surface(surface, Q, T, cfg, viewpoint)))
@@ -161,20 +166,29 @@ def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample
         moved = _step_size(icp.T, T, P)
         if np.isfinite(T).all() and moved <= cfg.surface_max_change_m:
             fit = LocalFit(T, fit.iterations + its, conv)
+            ray_used |= name == "ray"
         else:  # a polish that moves the part this far found no better fit: keep the last
             log.info("%s refinement moved the model %.2f mm from the ICP's pose (> %.2f mm): "
                      "not used", name, moved * 1e3, cfg.surface_max_change_m * 1e3)
-    return fit, P, N
+    if not rays_due:
+        return fit, P, N, Uncertainty.not_checked()
+    H = None
+    if ray_used:
+        pts, nb = (Q, None) if measured is None else (measured, neighbours)
+        H = information_along_rays(surface, pts, viewpoint, fit.T, cfg, nb)
+    if H is None:
+        return fit, P, N, Uncertainty.unknown()
+    return fit, P, N, from_information(H, surface.centre, transform(fit.T, surface.vertices))
 
 
 def _finish(fit: LocalFit, P, N, tree, cfg, method, used_global, timings,
-            viewpoint=None) -> RegistrationResult:
+            viewpoint=None, uncertainty: Uncertainty | None = None) -> RegistrationResult:
     t0 = time.perf_counter()
     T, centre = fit.T, P.mean(axis=0)
     if not np.isfinite(T).all():
         return RegistrationResult(T, float("nan"), float("nan"), Constraint.unknown(),
                                   method, fit.iterations, used_global, timings, False, centre,
-                                  FitnessPeak.unknown())
+                                  FitnessPeak.unknown(), Uncertainty.unknown())
     # A surface turned away (or seen too obliquely to return light) cannot count against the fit.
     seen = _counted(P, N, T, viewpoint, cfg.fitness_max_incidence_deg)
     fitness, rmse, _, _ = fitness_rmse(P[seen], N[seen], tree, T, cfg.fitness_tolerance_m,
@@ -193,7 +207,8 @@ def _finish(fit: LocalFit, P, N, tree, cfg, method, used_global, timings,
                         cfg.peak_steps_m, cfg.peak_directions)
     timings = dict(timings, quality=(time.perf_counter() - t0) * 1e3)
     return RegistrationResult(T, fitness, rmse, constraint, method, fit.iterations, used_global,
-                              timings, fit.converged, centre, peak)
+                              timings, fit.converged, centre, peak,
+                              uncertainty or Uncertainty.not_checked())
 
 
 def _better(a: RegistrationResult, b: RegistrationResult, accept: Accept | None) -> bool:
@@ -275,11 +290,11 @@ def align(
                                  f"points, got shape {MN.shape}")
             MN = MN[finite]
         M = M[finite]
-    fit, Pv, Nv = _polish(_local(P, N, Q, cfg, T0, viewpoint), P, N, Q, cfg, viewpoint,
-                          resample, surface, M, MN)
+    fit, Pv, Nv, unc = _polish(_local(P, N, Q, cfg, T0, viewpoint), P, N, Q, cfg, viewpoint,
+                               resample, surface, M, MN)
     t1 = time.perf_counter()
     best = _finish(fit, Pv, Nv, tree, cfg, cfg.backend, False, {"local": (t1 - t0) * 1e3},
-                   viewpoint)
+                   viewpoint, unc)
     mode = cfg.global_init.mode
     if mode == "never":
         return best
@@ -294,22 +309,26 @@ def align(
     log.info("local result fitness %.3f; global search gave %d candidates in %.0f ms",
              best.fitness, len(candidates), (t3 - t2) * 1e3)
     best_rough = -1.0
+    # an unrefined candidate has no ray information: unknown, where the refinement would run
+    rough_uncertainty = (Uncertainty.unknown() if surface is not None and cfg.ray_refine
+                         and viewpoint is not None else None)
     for T_g in candidates:
         t4 = time.perf_counter()
         fit = _local(P, N, Q, cfg, T_g, viewpoint)
-        rough = _finish(fit, P, N, tree, cfg, f"global+{cfg.backend}", True, {}, viewpoint)
+        rough = _finish(fit, P, N, tree, cfg, f"global+{cfg.backend}", True, {}, viewpoint,
+                        rough_uncertainty)
         rough_fitness = float(np.nan_to_num(rough.fitness, nan=0.0))
         # refine the promising candidates, and always the best so far (a model seen from one
         # side, such as a 360-degree scan, never reaches a high fitness)
         polish = rough_fitness >= cfg.global_init.polish_min_fitness or rough_fitness > best_rough
         best_rough = max(best_rough, rough_fitness)
         if polish:
-            fit, Pv, Nv = _polish(fit, P, N, Q, cfg, viewpoint, resample, surface, M, MN)
+            fit, Pv, Nv, unc = _polish(fit, P, N, Q, cfg, viewpoint, resample, surface, M, MN)
         timings = dict(best.timings_ms, **{"global": (t3 - t2) * 1e3},
                        refine=(time.perf_counter() - t4) * 1e3)
         if polish:
             cand = _finish(fit, Pv, Nv, tree, cfg, f"global+{cfg.backend}", True, timings,
-                           viewpoint)
+                           viewpoint, unc)
         else:  # judged as it is: the rough figures are the candidate's
             cand = dataclasses.replace(rough, timings_ms=dict(timings, **rough.timings_ms))
         if _better(cand, best, accept):

@@ -104,6 +104,84 @@ def beside_step(neighbours: np.ndarray, origin: np.ndarray, hits: np.ndarray,
         return np.any(excess > step_m, axis=1)  # False for NaN (no neighbour)
 
 
+class _Rays:
+    """The measured points near the part as rays from the camera, and their pairing with the
+    mesh at a pose (``pairs``)."""
+
+    def __init__(self, surface: MeshSurface, scene_pts: np.ndarray, viewpoint: np.ndarray,
+                 T: np.ndarray, cfg: RegistrationConfig, neighbours: np.ndarray | None):
+        self.surface, self.cfg = surface, cfg
+        self.o = np.asarray(viewpoint, dtype=float)
+        scene_pts = np.asarray(scene_pts, dtype=float)
+        near = surface.near_mask(scene_pts, T, 2.0 * cfg.surface_max_distance_m)
+        Q = scene_pts[near]
+        self.NB = None
+        if neighbours is not None and cfg.ray_step_m > 0:
+            NB = np.asarray(neighbours, dtype=float)
+            if NB.ndim != 3 or NB.shape[0] != len(scene_pts) or NB.shape[2] != 3:
+                raise ValueError(f"neighbours must be (N, k, 3) for {len(scene_pts)} points, "
+                                 f"got {NB.shape}")
+            self.NB = NB[near]
+        d = Q - self.o
+        self.rho = np.linalg.norm(d, axis=1)
+        self.dirs = d / np.maximum(self.rho, 1e-12)[:, None]
+        self.centre = surface.centre
+        self.max_cos = np.cos(np.radians(cfg.ray_max_incidence_deg))
+        self.stepped: np.ndarray | None = None  # beside a depth step, judged at the first pose
+
+    def __len__(self) -> int:
+        return len(self.rho)
+
+    def pairs(self, T: np.ndarray):
+        """Pairs at pose T (base frame): indices, hit points (relative to ``centre``), normals,
+        residuals n . (h - q) (> 0 when q lies behind), incidence (deg)."""
+        o, dirs, rho, cfg = self.o, self.dirs, self.rho, self.cfg
+        t_hit, n = _hits(self.surface, o, dirs, T)
+        cos = -np.einsum("ij,ij->i", n, dirs)
+        ok = np.isfinite(t_hit) & (cos > self.max_cos)
+        ok &= np.abs(t_hit - rho) * np.maximum(cos, 1e-6) < cfg.surface_max_distance_m
+        if self.NB is not None:
+            if self.stepped is None:  # judged once (the steps after it are < 1 mm)
+                self.stepped = np.zeros(len(ok), dtype=bool)
+                cand = np.flatnonzero(ok)
+                hit = o + t_hit[cand, None] * dirs[cand]
+                self.stepped[cand] = beside_step(self.NB[cand], o, hit, n[cand], cfg.ray_step_m)
+            ok &= ~self.stepped
+        idx = np.flatnonzero(ok)
+        h = o + t_hit[idx, None] * dirs[idx] - self.centre
+        r = (rho[idx] - t_hit[idx]) * cos[idx]
+        inc = np.degrees(np.arccos(np.clip(cos[idx], 0.0, 1.0)))
+        return idx, h, n[idx], r, inc
+
+    def normal_equations(self, T: np.ndarray):
+        """(H, g, h, weights) of the weighted pairs at pose T: each residual divided by its
+        incidence band's spread, Tukey on top; None with fewer than 20 pairs."""
+        idx, h, n, r, inc = self.pairs(T)
+        if len(idx) < 20:
+            return None
+        sig = band_spread(r, inc, self.cfg.ray_min_sigma_m)
+        w = kernels.weights(self.cfg.kernel, r / sig, TUKEY_SIGMAS) / sig**2
+        J = np.hstack([np.cross(h, n), n])  # d r / d(omega, v) as the hit follows the surface
+        Jw = J * w[:, None]
+        return J.T @ Jw, Jw.T @ r, h, w
+
+
+def information_along_rays(surface: MeshSurface, scene_pts: np.ndarray, viewpoint: np.ndarray,
+                           T: np.ndarray, cfg: RegistrationConfig,
+                           neighbours: np.ndarray | None = None) -> np.ndarray | None:
+    """The information matrix (6x6, twist about ``surface.centre``: rotation rad, translation
+    m, base frame) the measured points carry about the pose T, weighted as the ray refinement
+    weighs them (1 / spread^2 of their incidence band, Tukey). Its inverse is the covariance of
+    the correction (``weldcorr.registration.uncertainty``). None with too few pairs."""
+    rays = _Rays(surface, scene_pts, viewpoint, T, cfg, neighbours)
+    if len(rays) < 20:
+        return None
+    eq = rays.normal_equations(np.asarray(T, dtype=float))
+    if eq is None or np.count_nonzero(eq[3]) < 6:
+        return None
+    return eq[0]
+
+
 def refine_along_rays(
     surface: MeshSurface,
     scene_pts: np.ndarray,
@@ -123,62 +201,20 @@ def refine_along_rays(
     ``cfg.ray_iterations``, and T is unchanged with too few pairs.
     """
     T = np.asarray(T_init, dtype=float)
-    o = np.asarray(viewpoint, dtype=float)
-    scene_pts = np.asarray(scene_pts, dtype=float)
-    near = surface.near_mask(scene_pts, T, 2.0 * cfg.surface_max_distance_m)
-    Q = scene_pts[near]
-    NB = None
-    if neighbours is not None and cfg.ray_step_m > 0:
-        NB = np.asarray(neighbours, dtype=float)
-        if NB.ndim != 3 or NB.shape[0] != len(scene_pts) or NB.shape[2] != 3:
-            raise ValueError(f"neighbours must be (N, k, 3) for {len(scene_pts)} points, got "
-                             f"{NB.shape}")
-        NB = NB[near]
-    if len(Q) < 20:
+    rays = _Rays(surface, scene_pts, viewpoint, T, cfg, neighbours)
+    if len(rays) < 20:
         return T, 0, False
-    d = Q - o
-    rho = np.linalg.norm(d, axis=1)
-    dirs = d / rho[:, None]
-    centre = surface.centre
-    S, S_inv = translation(-centre), translation(centre)
+    S, S_inv = translation(-rays.centre), translation(rays.centre)
     Tc = S @ T @ S_inv
-    max_cos = np.cos(np.radians(cfg.ray_max_incidence_deg))
     it, converged = 0, False
-
-    stepped = None  # beside a depth step: judged once, at the starting pose (steps are < 1 mm)
-
-    def evaluate(Tc_):
-        """Pairs at pose Tc_: indices, hit points (centred), normals, residuals, incidence."""
-        nonlocal stepped
-        t_hit, n = _hits(surface, o, dirs, S_inv @ Tc_ @ S)
-        cos = -np.einsum("ij,ij->i", n, dirs)
-        ok = np.isfinite(t_hit) & (cos > max_cos)
-        ok &= np.abs(t_hit - rho) * np.maximum(cos, 1e-6) < cfg.surface_max_distance_m
-        if NB is not None:
-            if stepped is None:
-                stepped = np.zeros(len(ok), dtype=bool)
-                cand = np.flatnonzero(ok)
-                hit = o + t_hit[cand, None] * dirs[cand]
-                stepped[cand] = beside_step(NB[cand], o, hit, n[cand], cfg.ray_step_m)
-            ok &= ~stepped
-        idx = np.flatnonzero(ok)
-        h = o + t_hit[idx, None] * dirs[idx] - centre
-        r = (rho[idx] - t_hit[idx]) * cos[idx]  # n . (h - q): > 0 when q lies behind
-        inc = np.degrees(np.arccos(np.clip(cos[idx], 0.0, 1.0)))
-        return idx, h, n[idx], r, inc
-
     for it in range(1, cfg.ray_iterations + 1):
-        idx, h, n, r, inc = evaluate(Tc)
-        if len(idx) < 20:
+        eq = rays.normal_equations(S_inv @ Tc @ S)
+        if eq is None:
             return S_inv @ Tc @ S, it, False
-        sig = band_spread(r, inc, cfg.ray_min_sigma_m)
-        w = kernels.weights(cfg.kernel, r / sig, TUKEY_SIGMAS) / sig**2
+        H, g, h, w = eq
         used = int(np.count_nonzero(w))
         if used < 6:
             return S_inv @ Tc @ S, it, False
-        J = np.hstack([np.cross(h, n), n])  # d r / d(omega, v) as the hit follows the surface
-        Jw = J * w[:, None]
-        H, g = J.T @ Jw, Jw.T @ r
         if it == 1 and log.isEnabledFor(logging.DEBUG):
             sd = np.sqrt(np.abs(np.diag(np.linalg.pinv(H))))
             log.debug("ray refinement: %d pairs; standard error rot %s deg, trans %s mm", used,
@@ -194,6 +230,6 @@ def refine_along_rays(
                 and np.linalg.norm(delta[:3]) < cfg.rotation_epsilon_rad):
             converged = True
             break
-    log.debug("ray refinement: %d scene points near the part, %d iterations%s", len(Q), it,
+    log.debug("ray refinement: %d scene points near the part, %d iterations%s", len(rays), it,
               "" if converged else " (no convergence)")
     return S_inv @ Tc @ S, it, converged

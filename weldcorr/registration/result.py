@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from weldcorr.registration.uncertainty import Uncertainty
+
 AXES = ("x", "y", "z")
 #: Names of the six parameters, in the order of ``Constraint.per_axis`` (rotation first).
 DIRECTIONS = (
@@ -113,6 +115,7 @@ class RegistrationResult:
     converged: bool = True
     centre_m: np.ndarray | None = None  # the model's centroid at the nominal pose, base frame
     peak: FitnessPeak = field(default_factory=FitnessPeak.not_checked)
+    uncertainty: Uncertainty = field(default_factory=Uncertainty.not_checked)
 
     @property
     def translation_m(self) -> float:

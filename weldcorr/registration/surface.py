@@ -30,6 +30,7 @@ class MeshSurface:
         import open3d as o3d
 
         V = np.asarray(vertices, dtype=np.float64)
+        self.vertices = V  # nominal pose, base frame
         self.centre = V.mean(axis=0)  # queries in a centred frame keep float32 precise
         mesh = o3d.t.geometry.TriangleMesh()
         mesh.vertex.positions = o3d.core.Tensor((V - self.centre).astype(np.float32))

@@ -41,6 +41,9 @@
     ["x", "y", "z", "a", "b", "c"].forEach((n, i) => { cells[i].textContent = fmt(k[n], 3); });
     $("fitness").textContent = fmt(q.fitness, 3);
     $("rmse").textContent = fmt(q.rmse_mm, 3);
+    const u = q.uncertainty || {};
+    $("sigma-mm").textContent = fmt(u.vertex_rms_mm, 3);
+    $("sigma-deg").textContent = fmt(u.rotation_deg, 3);
     const t = r.timings_ms || {};
     $("total-ms").textContent = fmt(t.total !== undefined ? t.total :
       Object.values(t).reduce((s, v) => s + v, 0), 0);

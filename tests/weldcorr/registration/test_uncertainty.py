@@ -1,0 +1,68 @@
+"""The predicted standard error of a correction: exact for a known information matrix, and
+calibrated against the scatter of repeated fits on noisy clouds."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tests.weldcorr.registration.synthetic import CAMERA, bracket, vertex_errors, visible
+from weldcorr.config.registration import RegistrationConfig
+from weldcorr.registration.geometry import rotation_from_vector, transform
+from weldcorr.registration.rays import information_along_rays, refine_along_rays
+from weldcorr.registration.surface import MeshSurface
+from weldcorr.registration.uncertainty import Uncertainty, from_information
+
+
+def test_known_information_gives_the_textbook_standard_errors():
+    a, b = 4.0e6, 1.0e8  # rad^-2 and m^-2
+    H = np.diag([a, a, a, b, b, b])
+    centre = np.array([0.5, 0.0, 0.1])
+    u = from_information(H, centre, centre[None, :])  # one point at the centre: translation only
+    assert u.vertex_rms_mm == pytest.approx(math.sqrt(3.0 / b) * 1e3, rel=1e-9)
+    assert u.rotation_deg == pytest.approx(math.degrees(math.sqrt(1.0 / a)), rel=1e-9)
+    # 0.1 m from the centre along x: rotations about y and z add (0.1^2 / a) each
+    far = from_information(H, centre, (centre + [0.1, 0.0, 0.0])[None, :])
+    assert far.vertex_rms_mm == pytest.approx(math.sqrt(3.0 / b + 2 * 0.01 / a) * 1e3, rel=1e-9)
+
+
+def test_a_free_direction_is_infinitely_uncertain_and_bad_input_unknown():
+    H = np.diag([1e6, 1e6, 1e6, 1e8, 1e8, 0.0])  # nothing holds z
+    u = from_information(H, np.zeros(3), np.zeros((4, 3)))
+    assert math.isinf(u.vertex_rms_mm) and math.isinf(u.rotation_deg)
+    unknown = from_information(np.full((6, 6), np.nan), np.zeros(3), np.zeros((4, 3)))
+    assert math.isnan(unknown.vertex_rms_mm) and unknown.checked
+    assert Uncertainty.not_checked().as_json() is None
+    assert unknown.as_json() == {"rotation_deg": None, "vertex_rms_mm": None,
+                                 "vertex_max_mm": None}
+
+
+def test_predicted_error_matches_the_scatter_of_repeated_fits():
+    """20 clouds of one pose with 1.5 mm range noise: the RMS over the fits of their RMS vertex
+    error is what the uncertainty predicts (its mean over the fits), and likewise for the
+    rotation. A prediction that ignored the noise level or the geometry would miss by far."""
+    mesh = bracket()
+    mesh.apply_transform(np.vstack([np.hstack([rotation_from_vector(np.radians([0, 0, 30])),
+                                               np.zeros((3, 1))]), [0, 0, 0, 1]]))
+    surface, cfg = MeshSurface.of(mesh), RegistrationConfig()
+    errs, rots, predicted = [], [], []
+    for seed in range(20):
+        pts, _ = visible(mesh, 4000, seed, noise_m=0.0015)
+        T, iterations, _ = refine_along_rays(surface, pts, CAMERA, np.eye(4), cfg)
+        assert iterations > 1
+        errs.append(np.sqrt(np.mean(vertex_errors(mesh.vertices, np.eye(4), T) ** 2)) * 1e3)
+        rots.append(np.linalg.norm(np.degrees(
+            np.array([T[2, 1] - T[1, 2], T[0, 2] - T[2, 0], T[1, 0] - T[0, 1]]) / 2)))
+        H = information_along_rays(surface, pts, CAMERA, T, cfg)
+        predicted.append(from_information(H, surface.centre, transform(T, mesh.vertices)))
+    measured_mm = math.sqrt(np.mean(np.square(errs)))
+    predicted_mm = float(np.mean([u.vertex_rms_mm for u in predicted]))
+    # measured 0.78: the per-band spreads err on the safe side here
+    assert 0.7 < measured_mm / predicted_mm < 1.3, (measured_mm, predicted_mm)
+    # the rotation's standard error about the worst axis bounds each axis's: the total angle's
+    # RMS lies between it and sqrt(3) times it
+    worst_deg = float(np.mean([u.rotation_deg for u in predicted]))
+    rot_rms = math.sqrt(np.mean(np.square(rots)))
+    assert 0.75 * worst_deg < rot_rms < 1.33 * math.sqrt(3) * worst_deg, (rot_rms, worst_deg)
