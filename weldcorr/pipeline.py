@@ -106,8 +106,8 @@ class AlignmentResult:
                          f"{pk.direction} changes it by {pk.gain:+.4f}")
         u = self.uncertainty
         if u.checked and math.isfinite(u.vertex_rms_mm):
-            lines.append(f"uncertainty (1 sigma) {u.vertex_rms_mm:.2f} mm RMS over the part "
-                         f"(largest {u.vertex_max_mm:.2f} mm), {u.rotation_deg:.3f} deg")
+            lines.append(f"uncertainty (1 sigma) {u.vertex_rms_mm:.3f} mm RMS over the part "
+                         f"(largest {u.vertex_max_mm:.3f} mm), {u.rotation_deg:.3f} deg")
         if math.isfinite(self.free_space):
             lines.append(f"camera sees through {100 * self.free_space:.1f} % of the part "
                          "at this pose")

@@ -150,7 +150,7 @@ def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample
     Returns (fit, P, N, uncertainty): the uncertainty from the rays' information at the final
     pose where the ray step ran, unknown where it could not be used, else not checked."""
     fit, P, N = _refine_visible(fit, P, N, Q, cfg, viewpoint, resample)
-    rays_due = surface is not None and cfg.ray_refine and viewpoint is not None
+    rays_due = _rays_due(surface, cfg, viewpoint)
     if surface is None or not np.isfinite(fit.T).all():
         return fit, P, N, Uncertainty.unknown() if rays_due else Uncertainty.not_checked()
     icp = fit
@@ -179,6 +179,11 @@ def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample
     if H is None:
         return fit, P, N, Uncertainty.unknown()
     return fit, P, N, from_information(H, surface.centre, transform(fit.T, surface.vertices))
+
+
+def _rays_due(surface, cfg: RegistrationConfig, viewpoint) -> bool:
+    """Whether a polished fit gets the ray refinement, and with it an uncertainty."""
+    return surface is not None and cfg.ray_refine and viewpoint is not None
 
 
 def _finish(fit: LocalFit, P, N, tree, cfg, method, used_global, timings,
@@ -310,8 +315,7 @@ def align(
              best.fitness, len(candidates), (t3 - t2) * 1e3)
     best_rough = -1.0
     # an unrefined candidate has no ray information: unknown, where the refinement would run
-    rough_uncertainty = (Uncertainty.unknown() if surface is not None and cfg.ray_refine
-                         and viewpoint is not None else None)
+    rough_uncertainty = Uncertainty.unknown() if _rays_due(surface, cfg, viewpoint) else None
     for T_g in candidates:
         t4 = time.perf_counter()
         fit = _local(P, N, Q, cfg, T_g, viewpoint)

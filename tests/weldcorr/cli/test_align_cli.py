@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 
@@ -58,6 +59,7 @@ def test_explicit_frames_model_calibration_and_preview(scene_dir, tmp_path, caps
     assert main(args) == 0
     out = capsys.readouterr().out
     assert out.startswith("ACCEPTED") and "correction X" in out and "5 frame(s)" in out
+    assert re.search(r"uncertainty \(1 sigma\) 0\.\d{3} mm RMS over the part", out), out
     assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
 
 
