@@ -6,14 +6,14 @@ information the data carry about the pose; its inverse is the covariance of the 
 (for independent pixel noise: a lower bound where the noise is correlated). Mapped onto the
 part's vertices it says how far, one standard deviation, the correction may move the part
 from where the data put it; the gate (``GatesConfig.max_uncertainty_mm`` / ``_deg``) refuses a
-correction held more loosely than that.
+correction whose figures exceed its limits.
 
 Measured on the 80 simulated ±150 mm scenes (docs/registration.md, "Uncertainty"): it is
-1.0-2.0 times (median 1.24) the Cramér-Rao bound computed from the true geometry and noise
-model (the fit leaves out grazing pixels with fewer than 3 returns, jump edges and pixels
-beside depth steps). The errors measured against the truth scatter as it predicts for the
-position (mean vertex error / predicted RMS: median 0.97), with heavier tails for the rotation
-(rotation error / predicted: median 1.08, 90th percentile 2.3).
+1.23 times (median; 90th percentile 1.44) the Cramér-Rao bound computed from the true geometry
+and noise model (the fit leaves out grazing pixels with fewer than 3 returns, jump edges and
+pixels beside depth steps). The errors measured against the truth scatter as it predicts for
+the position (mean vertex error / predicted RMS: median 0.97), with heavier tails for the
+rotation (rotation error / predicted: median 1.09, 90th percentile 2.3).
 """
 
 from __future__ import annotations
