@@ -212,7 +212,6 @@ def _bound(scene, V: np.ndarray):
     pixel that sees the part past the scene's clamp, distractors and occluder, its noise model,
     its frames), in the figures of ``weldcorr``'s uncertainty: what no estimator beats. NaN
     figures where the named part is not in the scene."""
-    from cad.camera import Intrinsics, NoiseModel
     from cad.placement import pose_information
     from cad.scene import scene_meshes
     from weldcorr.registration.uncertainty import Uncertainty, from_covariance
@@ -220,10 +219,8 @@ def _bound(scene, V: np.ndarray):
     part, others = scene_meshes(scene)
     if part is None:
         return Uncertainty.unknown()
-    m = scene.meta
-    K = Intrinsics(**m["intrinsics"]) if "intrinsics" in m else None
-    noise = NoiseModel(**m["noise"]) if "noise" in m else None
-    info = pose_information(part, scene.T_base_camera, K, noise, len(scene.frames), others)
+    info = pose_information(part, scene.T_base_camera, scene.intrinsics, scene.noise,
+                            len(scene.frames), others)
     C = scene.C_true
     return from_covariance(info.covariance, info.centre_m, V @ C[:3, :3].T + C[:3, 3])
 

@@ -85,6 +85,18 @@ class Scene:
         """Name of the part the scene claims to show."""
         return str(self.meta.get("part", ""))
 
+    @property
+    def intrinsics(self) -> Intrinsics:
+        """The camera's intrinsics the frames were rendered with (Kinect v2 when not recorded)."""
+        k = self.meta.get("intrinsics")
+        return Intrinsics(**k) if isinstance(k, dict) else Intrinsics.kinect_v2()
+
+    @property
+    def noise(self) -> NoiseModel:
+        """The noise model the frames were rendered with (Kinect v2 when not recorded)."""
+        n = self.meta.get("noise")
+        return NoiseModel(**n) if isinstance(n, dict) else NoiseModel.kinect_v2()
+
 
 def _resolve_part(part: str | Path, units: str) -> tuple[str, Path, trimesh.Trimesh]:
     if isinstance(part, str) and part in SAMPLE_PARTS:
@@ -129,10 +141,10 @@ def write_scene(out_dir: str | Path, part: str | Path = "bracket", C: np.ndarray
     K = intrinsics or Intrinsics.kinect_v2()
     name, model_path, nominal = _resolve_part(part, units)
 
-    _, *frame_ss = np.random.SeedSequence(seed).spawn(n_frames + 1)
+    layout_ss, frame_ss = _streams(seed, n_frames)
     rendered = None if missing_part else (swap_part or name)
-    meshes = _layout(nominal, C, seed, swap_part, missing_part, clamp, distractors, occlusion,
-                     T_bc, K)
+    meshes = _layout(nominal, C, layout_ss, swap_part, missing_part, clamp, distractors,
+                     occlusion, T_bc, K)
 
     camera = DepthCamera(K, noise_model, camera_model)  # checks camera_model before writing
     out.mkdir(parents=True, exist_ok=True)
@@ -160,13 +172,19 @@ def write_scene(out_dir: str | Path, part: str | Path = "bracket", C: np.ndarray
     return out
 
 
-def _layout(nominal: trimesh.Trimesh, C: np.ndarray, seed: int, swap_part: str | None,
-            missing_part: bool, clamp: bool, distractors: int, occlusion: float,
-            T_bc: np.ndarray, K: Intrinsics) -> list[trimesh.Trimesh]:
+def _streams(seed: int, n_frames: int) -> tuple[np.random.SeedSequence,
+                                               list[np.random.SeedSequence]]:
+    """The random streams of a scene: its layout's, then one per frame's noise."""
+    layout, *frames = np.random.SeedSequence(seed).spawn(n_frames + 1)
+    return layout, frames
+
+
+def _layout(nominal: trimesh.Trimesh, C: np.ndarray, layout_ss: np.random.SeedSequence,
+            swap_part: str | None, missing_part: bool, clamp: bool, distractors: int,
+            occlusion: float, T_bc: np.ndarray, K: Intrinsics) -> list[trimesh.Trimesh]:
     """Every mesh of a scene (base frame, metres): the table, the part as shown (at C; absent,
-    or the swapped part), the clamp, the distractors and the occluder, laid out from the first
-    stream of ``seed`` (the frames' noise comes from the others)."""
-    layout_ss = np.random.SeedSequence(seed).spawn(1)[0]  # the same first child as write_scene's
+    or the swapped part), the clamp, the distractors and the occluder, laid out from the
+    layout stream (``_streams``)."""
     layout_rng = np.random.default_rng(layout_ss)
     measured = nominal.copy().apply_transform(C)  # where the named part actually is
     shown = (load_mesh(sample_part_path(swap_part), "mm").apply_transform(C)
@@ -188,12 +206,11 @@ def scene_meshes(scene: Scene) -> tuple[trimesh.Trimesh | None, list[trimesh.Tri
     clamp, distractors, occluder, a swapped-in part). Base frame, metres."""
     m = scene.meta
     nominal = load_mesh(scene.model_path, str(m.get("units", "mm")))
-    intrinsics = m.get("intrinsics")
-    K = Intrinsics(**intrinsics) if isinstance(intrinsics, dict) else Intrinsics.kinect_v2()
     missing, swap = bool(m.get("missing_part")), m.get("swapped_part")
-    meshes = _layout(nominal, scene.C_true, int(m.get("seed", 0)), swap, missing,
+    layout_ss, _ = _streams(int(m.get("seed", 0)), 0)  # the layout stream does not depend on it
+    meshes = _layout(nominal, scene.C_true, layout_ss, swap, missing,
                      bool(m.get("clamp", True)), int(m.get("distractors", 2)),
-                     float(m.get("occlusion", 0.0)), scene.T_base_camera, K)
+                     float(m.get("occlusion", 0.0)), scene.T_base_camera, scene.intrinsics)
     table = len(table_meshes())
     if missing or swap:
         return None, meshes

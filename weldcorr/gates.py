@@ -103,10 +103,7 @@ def _uncertainty_reasons(u, cfg: GatesConfig) -> list[str]:
     """The predicted standard error against its limits (left out when it was not computed)."""
     if not u.checked:
         return []
-    try:
-        rms, rot = float(u.vertex_rms_mm), float(u.rotation_deg)
-    except (TypeError, ValueError):
-        rms = rot = math.nan
+    rms, rot = float(u.vertex_rms_mm), float(u.rotation_deg)
     if math.isnan(rms) or math.isnan(rot):
         return ["uncertainty of the correction is unknown"]
     if math.isinf(rms) or math.isinf(rot):
