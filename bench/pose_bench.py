@@ -102,8 +102,8 @@ def scene_specs(quick: bool, seed: int) -> list[dict]:
 
 #: Registration settings to override (``--registration '{"surface_refine": false}'``).
 REGISTRATION_OVERRIDES: dict = {}
-#: ``--camera AZIMUTH,TILT``: the scenes' camera (cad.camera.default_camera_pose keywords);
-#: empty = the benchmark's camera (azimuth 200 deg, 30 deg from vertical).
+#: ``--camera AZIMUTH,TILT[,DISTANCE]``: the scenes' camera (cad.camera.default_camera_pose
+#: keywords); empty = the benchmark's camera (azimuth 200 deg, 30 deg from vertical, 1.1 m).
 CAMERA: dict = {}
 #: Any pipeline settings to override, nested (``--pipeline '{"frames": {"min_valid_frames": 2}}'``).
 PIPELINE_OVERRIDES: dict = {}
@@ -464,13 +464,22 @@ def main(argv: list[str] | None = None) -> int:
                     help="JSON object of registration settings to override, for experiments")
     ap.add_argument("--pipeline", default="",
                     help="JSON object of pipeline settings to override (nested), for experiments")
-    ap.add_argument("--camera", default="", metavar="AZIMUTH,TILT",
-                    help="place the scenes' camera elsewhere (degrees; default 200,30, the "
-                    "benchmark's); see bench/placement.py")
+    ap.add_argument("--camera", default="", metavar="AZIMUTH,TILT[,DISTANCE]",
+                    help="place the scenes' camera elsewhere (degrees, degrees, metres from the "
+                    "work area's centre; default 200,30,1.1, the benchmark's); see "
+                    "bench/placement.py")
     args = ap.parse_args(argv)
     if args.camera:
-        az, tilt = (float(v) for v in args.camera.split(","))
-        CAMERA.update(azimuth_deg=az, tilt_deg=tilt)
+        try:
+            values = [float(v) for v in args.camera.split(",")]
+        except ValueError:
+            ap.error(f"--camera takes AZIMUTH,TILT[,DISTANCE] numbers, got {args.camera!r}")
+        if len(values) not in (2, 3) or (len(values) == 3 and not 0.5 <= values[2] <= 4.5):
+            ap.error("--camera takes AZIMUTH,TILT[,DISTANCE] with a distance of 0.5-4.5 m "
+                     f"(the Kinect v2's range), got {args.camera!r}")
+        CAMERA.update(azimuth_deg=values[0], tilt_deg=values[1])
+        if len(values) == 3:
+            CAMERA.update(distance_m=values[2])
     if args.pipeline:
         PIPELINE_OVERRIDES.update(json.loads(args.pipeline))
     if args.registration:
