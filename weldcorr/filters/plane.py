@@ -94,8 +94,9 @@ def find_support_plane(
                                                                       replace=False)]
     o3d.utility.random.seed(seed)
     cos_tilt = math.cos(math.radians(max_tilt_deg))
-    for attempt in range(attempts):
-        if len(cand) < max(50, min_inlier_share * len(pts)):
+    drawn = len(cand)  # the shares below are of the draw, not of all points (> 100 000 of them
+    for attempt in range(attempts):  # would otherwise leave no attempt at all)
+        if len(cand) < max(50, min_inlier_share * drawn):
             break
         cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cand))
         model, idx = cloud.segment_plane(distance_m, 3, iterations)

@@ -31,6 +31,18 @@ def test_table_removed_part_kept():
     assert np.count_nonzero(out[:, 2] == 0.04) == len(top)
 
 
+def test_the_table_is_found_in_a_large_cloud():
+    """More points than the RANSAC draw holds 20 times over (a closer or finer camera: 108 000
+    in the ROI of a Kinect v2 at 0.8 m) must not skip the plane."""
+    rng = np.random.default_rng(2)
+    table, top, side = _table_and_box(rng, n_table=150_000)
+    pts = np.vstack([table, top, side])
+    plane = find_support_plane(pts, 0.004, reference_point=np.array([0, 0, 0.0]),
+                               part_point=np.array([0, 0, 0.02]))
+    assert plane is not None and abs(plane.d) < 1e-3 and plane.inliers > 0.95 * len(table)
+    assert np.count_nonzero(remove_plane(pts, plane, 0.004)[:, 2] == 0.04) == len(top)
+
+
 def test_large_part_face_is_not_taken_for_the_table():
     rng = np.random.default_rng(1)
     table, top, side = _table_and_box(rng, n_table=800)  # top face has more points than table
