@@ -225,8 +225,18 @@ def combine_frames(
     return median_voxel(frames, voxel_m, need)
 
 
+def returns_per_pixel(frames: Sequence[np.ndarray]) -> np.ndarray:
+    """How many of the organized frames (one shape) have a return at each pixel: (H * W,)
+    integers in the flattened frame's order."""
+    counts = np.zeros(int(np.prod(np.shape(frames[0])[:2])), dtype=np.intp)
+    for f in frames:
+        counts += return_mask(np.asarray(f).reshape(-1, 3))
+    return counts
+
+
 def consistent_mean(frames: Sequence[np.ndarray], median: np.ndarray,
-                    max_deviation_m: float, pixels: np.ndarray | None = None) -> np.ndarray:
+                    max_deviation_m: float, pixels: np.ndarray | None = None,
+                    return_counts: bool = False):
     """Per-pixel mean of the frames whose depth lies within ``max_deviation_m`` of ``median``.
 
     ``frames``: organized (H, W, 3) frames of one shape; ``median``: their combined frame (NaN
@@ -235,6 +245,8 @@ def consistent_mean(frames: Sequence[np.ndarray], median: np.ndarray,
     ``median`` is finite. With symmetric noise along the rays the mean keeps about 1.4 times
     the information of the median of five frames; the deviation limit leaves out the flying
     pixels and outliers of single frames (a pixel with no frame inside it keeps its median).
+    With ``return_counts`` also how many frames each mean averages ((K,) integers, at least 1:
+    the variance of a point along its ray is a single frame's divided by it).
     """
     med = np.asarray(median, dtype=np.float32).reshape(-1, 3)
     idx = np.arange(len(med)) if pixels is None else np.asarray(pixels, dtype=np.intp)
@@ -251,6 +263,8 @@ def consistent_mean(frames: Sequence[np.ndarray], median: np.ndarray,
     out = med[idx].copy()
     have = count > 0
     out[have] = total[have] / count[have, None]
+    if return_counts:
+        return out, np.maximum(count, 1).astype(np.intp)
     return out
 
 

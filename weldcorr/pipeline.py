@@ -188,14 +188,15 @@ class _FreeSpaceCheck:
         return self.seen[key]
 
 
-def _in_base(frame: np.ndarray, box, T_bc: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+def _in_base(frame: np.ndarray, box, T_bc: np.ndarray | None,
+             candidates: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Finite points of a frame (camera coordinates with ``T_bc``, else base) in the base
     frame, inside the ROI ``box`` (lo, hi; base frame) when one is given, and their indices
-    in the flattened frame."""
+    in the flattened frame; only among the flat indices ``candidates`` when given."""
     pts = np.asarray(frame).reshape(-1, 3)
-    idx = np.arange(len(pts))
+    idx = np.arange(len(pts)) if candidates is None else np.asarray(candidates, dtype=np.intp)
     if box is not None and T_bc is not None:  # cheap pre-crop before the transform
-        idx = np.flatnonzero(box_mask(pts, *camera_box(*box, T_bc)))
+        idx = idx[box_mask(pts[idx], *camera_box(*box, T_bc))]
     idx = idx[fr.return_mask(pts[idx])]  # NaN / inf / the all-zero point: no return
     out = pts[idx].astype(np.float64)
     if T_bc is not None:
@@ -235,13 +236,32 @@ def run_alignment(
     timer = _Timer(progress)
     T_bc = None if T_base_camera is None else np.asarray(T_base_camera, dtype=np.float64)
 
+    # The ray refinement fits points still on their pixels' rays (before any smoothing); from
+    # organized frames, the mean of the frames consistent with the median (more information),
+    # including pixels with fewer returns than the other stages need (``sparse``).
+    fc = cfg.frames
+    rays_measured = (fc.measured == "mean" and T_bc is not None and len(frames) > 1
+                     and cfg.registration.ray_refine and part.mesh is not None
+                     and all(fr.is_organized(np.asarray(f)) for f in frames))
+    need = min(fc.min_valid_frames, len(frames))
+    with_sparse = rays_measured and fc.ray_min_frames < need
     with timer.stage("median"):  # several frames -> one, per pixel (organized) or per voxel
-        combined = fr.combine_frames(frames, cfg.frames.min_valid_frames, cfg.frames.voxel_m)
+        combined = fr.combine_frames(frames, fc.ray_min_frames if with_sparse else need,
+                                     fc.voxel_m)
+        sparse = few = None  # the pixels with ray_min_frames to min_valid_frames - 1 returns
+        if with_sparse:
+            few = np.flatnonzero(fr.returns_per_pixel(frames) < need)
+            sparse = combined
+            combined = np.array(sparse, copy=True)
+            combined.reshape(-1, 3)[few] = np.nan
     if flt.edges.enabled and T_bc is not None and np.ndim(combined) == 3:  # camera coords
         with timer.stage("edges"):
             e = flt.edges
             combined, n_edge = remove_jump_edges(combined, e.abs_m, e.rel, e.veil_angle_deg,
                                                  e.connectivity, e.dilation, e.min_support)
+            if sparse is not None:  # judged with their neighbours of fewer returns too
+                sparse, _ = remove_jump_edges(sparse, e.abs_m, e.rel, e.veil_angle_deg,
+                                              e.connectivity, e.dilation, e.min_support)
         log.debug("edges: %d jump-edge pixels removed", n_edge)
     with timer.stage("model"):  # model samples, cached per calibration and intrinsics
         intrinsics = intrinsics_for(cfg.model.camera, combined if T_bc is not None else None)
@@ -251,6 +271,7 @@ def run_alignment(
     with timer.stage("to_base"):  # camera -> base frame, cropped early to the part's box
         n_input = int(np.prod(np.shape(combined)[:-1]))
         pts, pixels = _in_base(combined, box, T_bc)
+    plane = None
     if flt.plane.enabled and len(pts):  # the table under the part
         with timer.stage("plane"):
             pc = flt.plane
@@ -262,17 +283,28 @@ def run_alignment(
                 seed=pc.seed)
             above = plane_mask(pts, plane, pc.distance_m)
             pts, pixels = pts[above], pixels[above]
-    # The ray refinement fits points still on their pixels' rays (before any smoothing); from
-    # organized frames, the mean of the frames consistent with the median (more information).
-    measured = neighbours = None
-    if (cfg.frames.measured == "mean" and T_bc is not None and np.ndim(combined) == 3
-            and len(frames) > 1 and cfg.registration.ray_refine and part.mesh is not None):
+    measured = neighbours = returns = None
+    if rays_measured:
         with timer.stage("mean"):
-            measured = transform_points(
-                T_bc, fr.consistent_mean(frames, combined, cfg.frames.consistency_m, pixels))
+            parts = [(combined, pixels)]
+            if sparse is not None:  # in the ROI and off the table, like the others
+                _, extra = _in_base(sparse, box, T_bc, few)
+                if plane is not None and len(extra):
+                    extra = extra[plane_mask(transform_points(
+                        T_bc, sparse.reshape(-1, 3)[extra].astype(np.float64)), plane,
+                        flt.plane.distance_m)]
+                parts.append((sparse, extra))
+            means = [fr.consistent_mean(frames, f, fc.consistency_m, px, return_counts=True)
+                     for f, px in parts]
+            measured = transform_points(T_bc, np.concatenate([m for m, _ in means]))
+            returns = np.concatenate([n for _, n in means])
+            ray_pixels = np.concatenate([px for _, px in parts])
             if cfg.registration.ray_step_m > 0:  # what lies beside each: depth steps
-                nb = fr.nearest_neighbours(frames, pixels).reshape(-1, 3)
-                neighbours = transform_points(T_bc, nb).reshape(len(pixels), -1, 3)
+                nb = fr.nearest_neighbours(frames, ray_pixels).reshape(-1, 3)
+                neighbours = transform_points(T_bc, nb).reshape(len(ray_pixels), -1, 3)
+        log.debug("ray refinement: %d measured points, %d with fewer than %d returns",
+                  len(measured), len(measured) - len(pixels) if sparse is not None else 0,
+                  need)
     if flt.voxel.enabled:
         with timer.stage("voxel"):
             pts = voxel_downsample(pts, flt.voxel.size_m)
@@ -312,7 +344,8 @@ def run_alignment(
                 return part.samples_at(C, cfg.model, T_bc, intrinsics)
         reg = align(model_pts, model_nrm, pts, cfg.registration, accept=accept,
                     viewpoint=viewpoint, resample=resample, mesh=part.mesh,
-                    measured_pts=measured, measured_neighbours=neighbours)
+                    measured_pts=measured, measured_neighbours=neighbours,
+                    measured_returns=returns)
     with timer.stage("gates"):
         fs = free_space(reg.T)
         verdict = gates.evaluate(reg, cfg.gates, fs.share)

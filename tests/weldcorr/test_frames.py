@@ -192,6 +192,24 @@ def test_consistent_mean_leaves_out_frames_far_from_the_median():
     tight = consistent_mean(frames, median, 1e-6, pixels=np.array([0, 2, 3]))
     assert tight.shape == (2, 3)
     np.testing.assert_allclose(tight[0], median[0, 0], rtol=1e-6)
+    # how many frames each mean averages: the ray refinement weighs the points by it
+    again, counts = consistent_mean(frames, median, 0.01, return_counts=True)
+    np.testing.assert_array_equal(again, out)
+    assert counts.tolist() == [4, 3, 4]
+    _, one = consistent_mean(frames, median, 1e-6, pixels=np.array([0, 2, 3]),
+                             return_counts=True)
+    assert one.tolist() == [1, 1]  # the median's own frame, at least 1
+
+
+def test_returns_per_pixel_counts_the_frames_with_a_return():
+    from weldcorr.frames import returns_per_pixel
+
+    base = np.ones((2, 3, 3), dtype=np.float32)
+    frames = [base.copy() for _ in range(4)]
+    frames[0][0, 0] = np.nan
+    frames[1][0, 0] = 0.0  # the all-zero point is no return either
+    frames[2][1, 2] = [np.inf, 1.0, 1.0]
+    assert returns_per_pixel(frames).tolist() == [2, 4, 4, 4, 4, 3]
 
 
 def test_nearest_neighbours_takes_the_nearest_return_of_any_frame():

@@ -41,6 +41,11 @@ class FramesConfig(BaseModel):
         default=0.015, gt=0.0, le=0.5,
         description="a frame's depth further from the pixel's median is left out of the mean",
     )
+    ray_min_frames: int = Field(
+        default=3, ge=1, description="returns a pixel needs to join the ray refinement alone "
+        "(organized frames, measured = mean); pixels with fewer than min_valid_frames join "
+        "only that step, each point weighed by the frames it averages",
+    )
 
 
 class EdgesConfig(BaseModel):

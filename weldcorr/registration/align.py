@@ -142,11 +142,12 @@ def _step_size(T_a: np.ndarray, T_b: np.ndarray, P: np.ndarray) -> float:
 
 
 def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample, surface,
-            measured=None, neighbours=None):
+            measured=None, neighbours=None, returns=None):
     """Visibility refinement, then (with a mesh) the closest-point mesh step
     (``cfg.surface_refine``) and, with a viewpoint, the ray step (``cfg.ray_refine``, on the
-    ``measured`` points and their ``neighbours``, else on Q). A mesh step that moves a model
-    sample more than ``cfg.surface_max_change_m`` from the ICP's pose is not used.
+    ``measured`` points, their ``neighbours`` and ``returns``, else on Q). A mesh step that
+    moves a model sample more than ``cfg.surface_max_change_m`` from the ICP's pose is not
+    used.
     Returns (fit, P, N, uncertainty): the uncertainty from the rays' information at the final
     pose where the ray step ran, unknown where it could not be used, else not checked."""
     fit, P, N = _refine_visible(fit, P, N, Q, cfg, viewpoint, resample)
@@ -158,9 +159,10 @@ def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample
     steps = []
     if cfg.surface_refine:
         steps.append(("surface", lambda T: refine_to_surface(surface, Q, T, cfg, viewpoint)))
+    pts, nb, ns = (Q, None, None) if measured is None else (measured, neighbours, returns)
     if cfg.ray_refine and viewpoint is not None:
-        pts, nb = (Q, None) if measured is None else (measured, neighbours)
-        steps.append(("ray", lambda T: refine_along_rays(surface, pts, viewpoint, T, cfg, nb)))
+        steps.append(("ray", lambda T: refine_along_rays(surface, pts, viewpoint, T, cfg, nb,
+                                                         ns)))
     for name, step in steps:
         T, its, conv = step(fit.T)
         moved = _step_size(icp.T, T, P)
@@ -174,8 +176,7 @@ def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample
         return fit, P, N, Uncertainty.not_checked()
     H = None
     if ray_used:
-        pts, nb = (Q, None) if measured is None else (measured, neighbours)
-        H = information_along_rays(surface, pts, viewpoint, fit.T, cfg, nb)
+        H = information_along_rays(surface, pts, viewpoint, fit.T, cfg, nb, ns)
     if H is None:
         return fit, P, N, Uncertainty.unknown()
     return fit, P, N, from_information(H, surface.centre, transform(fit.T, surface.vertices))
@@ -241,6 +242,7 @@ def align(
     mesh=None,
     measured_pts: np.ndarray | None = None,
     measured_neighbours: np.ndarray | None = None,
+    measured_returns: np.ndarray | None = None,
 ) -> RegistrationResult:
     """Find the correction C (4x4, base frame, metres; measured = C . nominal) of a part.
 
@@ -262,7 +264,8 @@ def align(
     (``cfg.ray_refine``) on ``measured_pts`` ((K, 3) base frame: the scene points as measured,
     each on its pixel's ray, before smoothing; default ``scene_pts``) and, optionally,
     ``measured_neighbours`` ((K, k, 3) base frame, NaN = none: what the camera saw beside each,
-    ``weldcorr.frames.nearest_neighbours``), so that points beside a depth step stay out of it.
+    ``weldcorr.frames.nearest_neighbours``), so that points beside a depth step stay out of it,
+    and ``measured_returns`` ((K,), at least 1: how many frames each averages; it weighs them).
     Raises ``InputError`` for malformed input.
     """
     cfg = config or RegistrationConfig()
@@ -284,10 +287,16 @@ def align(
     surface = None
     if mesh is not None and (cfg.surface_refine or (cfg.ray_refine and viewpoint is not None)):
         surface = MeshSurface.of(mesh)
-    M = MN = None
+    M = MN = MR = None
     if measured_pts is not None:
         M = _check("measured points", measured_pts, 0)
         finite = np.isfinite(M).all(axis=1)
+        if measured_returns is not None:
+            MR = np.asarray(measured_returns, dtype=float)
+            if MR.shape != (len(M),) or not (np.isfinite(MR) & (MR >= 1)).all():
+                raise InputError(f"measured_returns must be {len(M)} frame counts of at least "
+                                 f"1, got shape {MR.shape}")
+            MR = MR[finite]
         if measured_neighbours is not None:
             MN = np.asarray(measured_neighbours, dtype=float)
             if MN.ndim != 3 or MN.shape[0] != len(M) or MN.shape[2] != 3:
@@ -296,7 +305,7 @@ def align(
             MN = MN[finite]
         M = M[finite]
     fit, Pv, Nv, unc = _polish(_local(P, N, Q, cfg, T0, viewpoint), P, N, Q, cfg, viewpoint,
-                               resample, surface, M, MN)
+                               resample, surface, M, MN, MR)
     t1 = time.perf_counter()
     best = _finish(fit, Pv, Nv, tree, cfg, cfg.backend, False, {"local": (t1 - t0) * 1e3},
                    viewpoint, unc)
@@ -327,7 +336,8 @@ def align(
         polish = rough_fitness >= cfg.global_init.polish_min_fitness or rough_fitness > best_rough
         best_rough = max(best_rough, rough_fitness)
         if polish:
-            fit, Pv, Nv, unc = _polish(fit, P, N, Q, cfg, viewpoint, resample, surface, M, MN)
+            fit, Pv, Nv, unc = _polish(fit, P, N, Q, cfg, viewpoint, resample, surface, M, MN,
+                                       MR)
         timings = dict(best.timings_ms, **{"global": (t3 - t2) * 1e3},
                        refine=(time.perf_counter() - t4) * 1e3)
         if polish:

@@ -14,7 +14,11 @@ with the hit h of that ray on the mesh at the current pose, and the residual is 
 from the tangent plane there, ``n . (h - q) = (rho - t_hit) cos(incidence)``. Its derivative
 follows the hit as the surface moves (``[h x n, n]``). Each residual is weighted by the spread
 of the residuals at its incidence (a robust spread per incidence band, measured from the data at
-every iteration), then a Tukey kernel drops clutter in front of or behind the part. Points
+every iteration), then a Tukey kernel drops clutter in front of or behind the part. A point
+that averages n frames (``returns``) counts n times a single frame: its residual is scaled by
+sqrt(n) before the spread and the kernel (faces seen at grazing incidence return light in only
+some frames; their pixels still carry information, as the bound in ``cad.placement`` counts
+it). Points
 beside a depth step (``beside_step``, when the caller passes what the camera saw beside each)
 are left out: their returns may mix in the far side. The step is Gauss-Newton on the pairs of
 the current pose, re-paired at every pose, with the guards of the closest-point refinement
@@ -109,12 +113,19 @@ class _Rays:
     mesh at a pose (``pairs``)."""
 
     def __init__(self, surface: MeshSurface, scene_pts: np.ndarray, viewpoint: np.ndarray,
-                 T: np.ndarray, cfg: RegistrationConfig, neighbours: np.ndarray | None):
+                 T: np.ndarray, cfg: RegistrationConfig, neighbours: np.ndarray | None,
+                 returns: np.ndarray | None = None):
         self.surface, self.cfg = surface, cfg
         self.o = np.asarray(viewpoint, dtype=float)
         scene_pts = np.asarray(scene_pts, dtype=float)
         near = surface.near_mask(scene_pts, T, 2.0 * cfg.surface_max_distance_m)
         Q = scene_pts[near]
+        self.scale = np.ones(len(Q))  # sqrt(frames averaged): residual -> one frame's units
+        if returns is not None:
+            n = np.asarray(returns, dtype=float).reshape(-1)
+            if n.shape != (len(scene_pts),) or not (np.isfinite(n) & (n >= 1)).all():
+                raise ValueError(f"returns must be {len(scene_pts)} counts of at least 1")
+            self.scale = np.sqrt(n[near])
         self.NB = None
         if neighbours is not None and cfg.ray_step_m > 0:
             NB = np.asarray(neighbours, dtype=float)
@@ -154,13 +165,15 @@ class _Rays:
         return idx, h, n[idx], r, inc
 
     def normal_equations(self, T: np.ndarray):
-        """(H, g, h, weights) of the weighted pairs at pose T: each residual divided by its
-        incidence band's spread, Tukey on top; None with fewer than 20 pairs."""
+        """(H, g, h, weights) of the weighted pairs at pose T: each residual, in one frame's
+        units (times sqrt(returns)), divided by its incidence band's spread, Tukey on top;
+        None with fewer than 20 pairs."""
         idx, h, n, r, inc = self.pairs(T)
         if len(idx) < 20:
             return None
-        sig = band_spread(r, inc, self.cfg.ray_min_sigma_m)
-        w = kernels.weights(self.cfg.kernel, r / sig, TUKEY_SIGMAS) / sig**2
+        s = self.scale[idx]
+        sig = band_spread(r * s, inc, self.cfg.ray_min_sigma_m)
+        w = kernels.weights(self.cfg.kernel, r * s / sig, TUKEY_SIGMAS) * (s / sig) ** 2
         J = np.hstack([np.cross(h, n), n])  # d r / d(omega, v) as the hit follows the surface
         Jw = J * w[:, None]
         return J.T @ Jw, Jw.T @ r, h, w
@@ -168,12 +181,14 @@ class _Rays:
 
 def information_along_rays(surface: MeshSurface, scene_pts: np.ndarray, viewpoint: np.ndarray,
                            T: np.ndarray, cfg: RegistrationConfig,
-                           neighbours: np.ndarray | None = None) -> np.ndarray | None:
+                           neighbours: np.ndarray | None = None,
+                           returns: np.ndarray | None = None) -> np.ndarray | None:
     """The information matrix (6x6, twist about ``surface.centre``: rotation rad, translation
     m, base frame) the measured points carry about the pose T, weighted as the ray refinement
-    weighs them (1 / spread^2 of their incidence band, Tukey). Its inverse is the covariance of
-    the correction (``weldcorr.registration.uncertainty``). None with too few pairs."""
-    rays = _Rays(surface, scene_pts, viewpoint, T, cfg, neighbours)
+    weighs them (returns / spread^2 of their incidence band, Tukey). Its inverse is the
+    covariance of the correction (``weldcorr.registration.uncertainty``). None with too few
+    pairs."""
+    rays = _Rays(surface, scene_pts, viewpoint, T, cfg, neighbours, returns)
     if len(rays) < 20:
         return None
     eq = rays.normal_equations(np.asarray(T, dtype=float))
@@ -189,6 +204,7 @@ def refine_along_rays(
     T_init: np.ndarray,
     cfg: RegistrationConfig,
     neighbours: np.ndarray | None = None,
+    returns: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int, bool]:
     """Refine the correction T (4x4, base frame) by fitting each measured point to the surface
     its camera ray meets (the camera centre ``viewpoint``, base frame, metres).
@@ -196,12 +212,13 @@ def refine_along_rays(
     ``scene_pts`` are the points as measured (each on its pixel's ray: before smoothing);
     ``neighbours`` (optional, (N, k, 3) base frame, NaN = none) what the camera saw beside each
     of them (``weldcorr.frames.nearest_neighbours``): points beside a depth step of more than
-    ``cfg.ray_step_m`` (``beside_step``) are left out of the fit.
+    ``cfg.ray_step_m`` (``beside_step``) are left out of the fit. ``returns`` (optional, (N,),
+    at least 1) how many frames each point averages (default 1 each).
     Returns (T, iterations, converged): converged is False when the steps did not settle within
     ``cfg.ray_iterations``, and T is unchanged with too few pairs.
     """
     T = np.asarray(T_init, dtype=float)
-    rays = _Rays(surface, scene_pts, viewpoint, T, cfg, neighbours)
+    rays = _Rays(surface, scene_pts, viewpoint, T, cfg, neighbours, returns)
     if len(rays) < 20:
         return T, 0, False
     S, S_inv = translation(-rays.centre), translation(rays.centre)

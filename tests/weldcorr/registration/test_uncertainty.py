@@ -66,3 +66,46 @@ def test_predicted_error_matches_the_scatter_of_repeated_fits():
     worst_deg = float(np.mean([u.rotation_deg for u in predicted]))
     rot_rms = math.sqrt(np.mean(np.square(rots)))
     assert 0.75 * worst_deg < rot_rms < 1.33 * math.sqrt(3) * worst_deg, (rot_rms, worst_deg)
+
+
+def _noisy_along_rays(p: np.ndarray, sd_m: np.ndarray, rng) -> np.ndarray:
+    d = p - CAMERA
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return p + d * rng.normal(0.0, 1.0, (len(p), 1)) * sd_m[:, None]
+
+
+def test_points_averaging_more_frames_weigh_more_and_the_prediction_follows():
+    """Half the points average 5 frames, half only one (faces at grazing incidence return light
+    in some frames only): 1.5 mm noise per frame, so 0.67 mm on the first half. Weighed by the
+    frames they average (``returns``) the points hold the pose tighter than unweighed (about
+    1.12 times here: the Tukey kernel already discounts the noisier half somewhat), and the
+    prediction matches the scatter of the fits."""
+    mesh = bracket()
+    surface, cfg = MeshSurface.of(mesh), RegistrationConfig()
+    clean, _ = visible(mesh, 4000, 0)
+    returns = np.where(np.arange(len(clean)) % 2 == 0, 5, 1)
+    sd = 0.0015 / np.sqrt(returns)
+    errors: dict[bool, list[float]] = {True: [], False: []}
+    predicted: dict[bool, list[float]] = {True: [], False: []}
+    for seed in range(20):
+        pts = _noisy_along_rays(clean, sd, np.random.default_rng(100 + seed))
+        for weigh in (True, False):
+            n = returns if weigh else None
+            T, _, _ = refine_along_rays(surface, pts, CAMERA, np.eye(4), cfg, returns=n)
+            errors[weigh].append(
+                np.sqrt(np.mean(vertex_errors(mesh.vertices, np.eye(4), T) ** 2)) * 1e3)
+            H = information_along_rays(surface, pts, CAMERA, T, cfg, returns=n)
+            predicted[weigh].append(from_information(H, surface.centre,
+                                                     transform(T, mesh.vertices)).vertex_rms_mm)
+    weighed_mm = math.sqrt(np.mean(np.square(errors[True])))
+    assert 0.7 < weighed_mm / float(np.mean(predicted[True])) < 1.3, (weighed_mm, predicted)
+    assert np.mean(predicted[False]) > 1.05 * np.mean(predicted[True]), predicted
+
+
+def test_returns_must_be_one_count_of_at_least_one_per_point():
+    mesh = bracket()
+    pts, _ = visible(mesh, 500, 0)
+    for bad in (np.ones(len(pts) - 1), np.zeros(len(pts)), np.full(len(pts), np.nan)):
+        with pytest.raises(ValueError, match="returns must be"):
+            refine_along_rays(MeshSurface.of(mesh), pts, CAMERA, np.eye(4),
+                              RegistrationConfig(), returns=bad)
