@@ -1,17 +1,18 @@
 """Camera placement: how well each camera pose can hold the sample parts (``cad.placement``).
 
 For camera poses around the work area (``cad.camera.default_camera_pose``: azimuth, tilt from
-vertical, 1.1 m from the target) and each part turned by a few yaws about its nominal
-placement, the Cramér-Rao bound of the pose from 5 Kinect v2 frames: the 1-sigma rotation about
-the vertical and the 1-sigma displacement of the worst vertex. It is a bound (outlines, flying
-pixels and filters are not in it); on the benchmark's camera the local set's errors spread
-about as wide as the bound. The issue-4 target (rotation <= 0.1 deg on every scene) needs 3
-sigma below it. Only the table hides the part unless ``--clamps K`` adds, per yaw, K toggle
-clamps as the benchmark's scenes place them (``cad.scene_objects.clamp_for``, seeds 0..K-1;
-the worst is kept). A placement that holds the bound is a candidate, not a verdict: check it
-with ``pose_bench.py --sets local,adversarial --camera AZ,TILT`` (at azimuth 260, tilt 50 the
-table-only bound holds, yet a clamp hid the faces that hold the bracket along its length, and
-before the fitness-peak gate corrections up to 10.7 mm off were accepted; docs/registration.md).
+vertical, 1.1 m from the target unless ``--distance``) and each part turned by a few yaws about
+its nominal placement, the Cramér-Rao bound of the pose from 5 Kinect v2 frames: the 1-sigma
+rotation about the vertical and the 1-sigma displacement of the worst vertex. It is a bound
+(outlines, flying pixels and filters are not in it); on the benchmark's camera the local set's
+errors spread about as wide as the bound. The issue-4 target (rotation <= 0.1 deg on every
+scene) needs 3 sigma below it. Only the table hides the part unless ``--clamps K`` adds, per
+yaw, K toggle clamps as the benchmark's scenes place them (``cad.scene_objects.clamp_for``,
+seeds 0..K-1; the worst is kept). A placement that holds the bound is a candidate, not a
+verdict: check it with ``pose_bench.py --sets local,adversarial --camera AZ,TILT`` (at azimuth
+260, tilt 50 the table-only bound holds, yet a clamp hid the faces that hold the bracket along
+its length, and before the fitness-peak gate corrections up to 10.7 mm off were accepted;
+docs/registration.md).
 
     .venv/bin/python bench/placement.py                 # ~1 min
     .venv/bin/python bench/placement.py --tilts 30 --azimuth-step 10
@@ -45,7 +46,7 @@ def holds(row: dict) -> bool:
 
 
 def sweep(parts: list[str], azimuths: list[float], tilts: list[float], yaws_deg: list[float],
-          frames: int, clamps: int = 0) -> list[dict]:
+          frames: int, clamps: int = 0, distance_m: float = 1.1) -> list[dict]:
     """One row per (part, azimuth, tilt): the worst over the part's yaws (and, with
     ``clamps``, over that many clamp layouts per yaw) of each figure."""
     from cad.camera import WORK_AREA_CENTER_M, default_camera_pose
@@ -68,7 +69,7 @@ def sweep(parts: list[str], azimuths: list[float], tilts: list[float], yaws_deg:
                    for mesh in moved]
         for tilt in tilts:
             for az in azimuths:
-                T = default_camera_pose(tilt_deg=tilt, azimuth_deg=az)
+                T = default_camera_pose(tilt_deg=tilt, azimuth_deg=az, distance_m=distance_m)
                 yaw_sd, vertex_sd, pixels = [], [], []
                 for mesh, around in zip(moved, layouts, strict=True):
                     for others in around:
@@ -79,6 +80,7 @@ def sweep(parts: list[str], azimuths: list[float], tilts: list[float], yaws_deg:
                 rows.append({"part": name, "azimuth_deg": az, "tilt_deg": tilt,
                              "yaw_sd_deg": max(yaw_sd), "vertex_sd_mm": max(vertex_sd),
                              "min_pixels": min(pixels), "clamps": clamps,
+                             "distance_m": distance_m,
                              "target": str(WORK_AREA_CENTER_M)})
     return rows
 
@@ -116,15 +118,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--clamps", type=int, default=0,
                     help="clamp layouts per yaw that may hide the part (0: the table only)")
+    ap.add_argument("--distance", type=float, default=1.1,
+                    help="camera distance from the work area's centre (m; Kinect v2: 0.5-4.5)")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results"))
     args = ap.parse_args(argv)
+    if not 0.5 <= args.distance <= 4.5:
+        ap.error(f"--distance must lie in the Kinect v2's range 0.5-4.5 m, got {args.distance}")
     parts = [p for p in args.parts.split(",") if p]
     tilts = [float(t) for t in args.tilts.split(",")]
     azimuths = list(np.arange(0.0, 360.0, args.azimuth_step))
     if args.clamps < 0:
         ap.error("--clamps must be 0 or more")
     rows = sweep(parts, azimuths, tilts, [float(y) for y in args.yaws.split(",")],
-                 args.frames, args.clamps)
+                 args.frames, args.clamps, args.distance)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "placement.json").write_text(json.dumps(rows, indent=1) + "\n")
