@@ -43,8 +43,9 @@ class FramesConfig(BaseModel):
     )
     ray_min_frames: int = Field(
         default=3, ge=1, description="returns a pixel needs to join the ray refinement alone "
-        "(organized frames, measured = mean); pixels with fewer than min_valid_frames join "
-        "only that step, each point weighed by the frames it averages",
+        "(organized frames, measured = mean; capped at min_valid_frames, so the default adds "
+        "none): pixels with fewer than min_valid_frames join only that step, each point "
+        "weighed by the frames it averages",
     )
 
 
