@@ -288,11 +288,8 @@ def run_alignment(
         with timer.stage("mean"):
             parts = [(combined, pixels)]
             if sparse is not None:  # in the ROI and off the table, like the others
-                _, extra = _in_base(sparse, box, T_bc, few)
-                if plane is not None and len(extra):
-                    extra = extra[plane_mask(transform_points(
-                        T_bc, sparse.reshape(-1, 3)[extra].astype(np.float64)), plane,
-                        flt.plane.distance_m)]
+                extra_pts, extra = _in_base(sparse, box, T_bc, few)
+                extra = extra[plane_mask(extra_pts, plane, flt.plane.distance_m)]
                 parts.append((sparse, extra))
             means = [fr.consistent_mean(frames, f, fc.consistency_m, px, return_counts=True)
                      for f, px in parts]

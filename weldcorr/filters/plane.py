@@ -94,8 +94,10 @@ def find_support_plane(
                                                                       replace=False)]
     o3d.utility.random.seed(seed)
     cos_tilt = math.cos(math.radians(max_tilt_deg))
-    drawn = len(cand)  # the shares below are of the draw, not of all points (> 100 000 of them
-    for attempt in range(attempts):  # would otherwise leave no attempt at all)
+    # the shares below are of the draw: of all points, a cloud of over 100 000 would leave no
+    # attempt at all
+    drawn = len(cand)
+    for attempt in range(attempts):
         if len(cand) < max(50, min_inlier_share * drawn):
             break
         cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cand))
