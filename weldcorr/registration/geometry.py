@@ -7,11 +7,28 @@ import numpy as np
 
 def skew(v: np.ndarray) -> np.ndarray:
     """Cross-product matrices: (..., 3) -> (..., 3, 3) with skew(a) @ b = a x b."""
+    if v.ndim == 1:  # the common case, in every solver step: no stacking
+        x, y, w = float(v[0]), float(v[1]), float(v[2])
+        return np.array([[0.0, -w, y], [w, 0.0, -x], [-y, x, 0.0]])
     z = np.zeros(v.shape[:-1])
     x, y, w = v[..., 0], v[..., 1], v[..., 2]
     return np.stack(
         [np.stack([z, -w, y], -1), np.stack([w, z, -x], -1), np.stack([-y, x, z], -1)], -2
     )
+
+
+def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of two (N, 3) arrays; ``np.cross`` without its axis handling."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
+def row_norms(v: np.ndarray) -> np.ndarray:
+    """Euclidean length of each row of an (N, 3) array."""
+    return np.sqrt(np.einsum("ij,ij->i", v, v))
 
 
 def rotation_from_vector(omega: np.ndarray) -> np.ndarray:

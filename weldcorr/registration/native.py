@@ -22,6 +22,8 @@ from scipy.spatial import cKDTree
 from weldcorr.config.registration import LevelConfig, RegistrationConfig
 from weldcorr.registration import kernels
 from weldcorr.registration.geometry import (
+    cross_rows,
+    row_norms,
     skew,
     transform,
     translation,
@@ -30,6 +32,9 @@ from weldcorr.registration.geometry import (
 )
 
 log = logging.getLogger(__name__)
+
+#: Grid cell (metres) of the order the model points are queried in.
+SORT_CELL_M = 0.01
 
 
 @dataclass(frozen=True)
@@ -52,27 +57,27 @@ def _residuals(P, N, Q, T, w_p2p):
 def _cost(kind, c, r_pl, e, w_p2p):
     total = kernels.cost(kind, r_pl, c)
     if w_p2p > 0.0:
-        total += w_p2p * kernels.cost(kind, np.linalg.norm(e, axis=1), c)
+        total += w_p2p * kernels.cost(kind, row_norms(e), c)
     return total
 
 
 def _normal_equations(p, n, q, r_pl, e, kind, c, w_p2p):
     """Gauss-Newton H and g for the left increment (omega, v)."""
     w = kernels.weights(kind, r_pl, c)
-    J = np.hstack([np.cross(q, n), n])  # d r_pl / d(omega, v), normals rotating with the model
+    J = np.hstack([cross_rows(q, n), n])  # d r_pl / d(omega, v), normals rotating with the model
     Jw = J * w[:, None]
     H = J.T @ Jw
     g = Jw.T @ r_pl
     if w_p2p > 0.0:
         # d e / d(omega, v) = [-[p]x, I]; with [p]x^T [p]x = |p|^2 I - p p^T in closed form.
-        wp = w_p2p * kernels.weights(kind, np.linalg.norm(e, axis=1), c)
+        wp = w_p2p * kernels.weights(kind, row_norms(e), c)
         pw = p * wp[:, None]
         sum_s = skew(pw.sum(axis=0))
         H[:3, :3] += np.eye(3) * float(np.einsum("ij,ij->", pw, p)) - pw.T @ p
         H[:3, 3:] += sum_s
         H[3:, :3] -= sum_s
         H[3:, 3:] += wp.sum() * np.eye(3)
-        g[:3] += np.cross(pw, e).sum(axis=0)
+        g[:3] += cross_rows(pw, e).sum(axis=0)
         g[3:] += (wp[:, None] * e).sum(axis=0)
     return H, g, int(np.count_nonzero(w))
 
@@ -92,12 +97,12 @@ def _run_level(P, N, tree, Q, T, level: LevelConfig, cfg: RegistrationConfig, QN
         d, idx = tree.query(p, distance_upper_bound=level.max_correspondence_m,
                             workers=cfg.num_threads)
         ok = np.isfinite(d)
+        n_now = N @ T[:3, :3].T if viewpoint is not None or QN is not None else None
         if viewpoint is not None:  # facing the camera, and not seen too obliquely
             ray = viewpoint - p
-            ok &= (np.einsum("ij,ij->i", N @ T[:3, :3].T, ray)
-                   > max_cos * np.sqrt(np.einsum("ij,ij->i", ray, ray)))
+            ok &= np.einsum("ij,ij->i", n_now, ray) > max_cos * row_norms(ray)
         if QN is not None:  # pairs whose surfaces disagree in direction are not the same surface
-            cos = np.abs(np.einsum("ij,ij->i", N @ T[:3, :3].T, QN[np.minimum(idx, len(Q) - 1)]))
+            cos = np.abs(np.einsum("ij,ij->i", n_now, QN[np.minimum(idx, len(Q) - 1)]))
             ok &= cos >= cfg_cos(cfg)
         if np.count_nonzero(ok) < 6:
             log.debug("level voxel=%.4f: only %d pairs", level.voxel_m, np.count_nonzero(ok))
@@ -181,13 +186,17 @@ def register_native(
     centre = model_pts.mean(axis=0)
     S, S_inv = translation(-centre), translation(centre)
     P0, Q0 = model_pts - centre, scene_pts - centre
+    # queries in space order run faster (the k-d tree's nodes stay in cache); sums are
+    # order-independent up to rounding, so the fit does not change
+    order = np.lexsort(np.floor((P0 - P0.min(axis=0)) / SORT_CELL_M).T[::-1])
+    P0, model_normals = P0[order], model_normals[order]
     T = S @ T_init @ S_inv
     view = None if viewpoint is None else np.asarray(viewpoint, dtype=float) - centre
     total, converged = 0, False
     for k, level in enumerate(cfg.schedule):
         P, N = voxel_downsample(P0, level.voxel_m, model_normals)
         Q, _ = voxel_downsample(Q0, level.voxel_m)
-        tree = cKDTree(Q)
+        tree = cKDTree(Q, leafsize=32, balanced_tree=False)  # measured fastest for the queries
         if k == 0:
             runs = [_run_level(P, N, tree, Q, T_s, level, cfg, None, view)
                     for T_s in start_poses(P0, Q0, T, cfg)]

@@ -33,7 +33,7 @@ import numpy as np
 
 from weldcorr.config.registration import RegistrationConfig
 from weldcorr.registration import kernels
-from weldcorr.registration.geometry import translation, twist_to_matrix
+from weldcorr.registration.geometry import cross_rows, translation, twist_to_matrix
 from weldcorr.registration.surface import MeshSurface, clamped_step, without_weak
 
 log = logging.getLogger(__name__)
@@ -174,7 +174,7 @@ class _Rays:
         s = self.scale[idx]
         sig = band_spread(r * s, inc, self.cfg.ray_min_sigma_m)
         w = kernels.weights(self.cfg.kernel, r * s / sig, TUKEY_SIGMAS) * (s / sig) ** 2
-        J = np.hstack([np.cross(h, n), n])  # d r / d(omega, v) as the hit follows the surface
+        J = np.hstack([cross_rows(h, n), n])  # d r / d(omega, v) as the hit follows the surface
         Jw = J * w[:, None]
         return J.T @ Jw, Jw.T @ r, h, w
 
