@@ -117,8 +117,14 @@ def _merged(base: dict, over: dict) -> dict:
     return out
 
 
+#: How far the ±150 mm sets move a part (150 mm in x and in y, 212 mm on the diagonal): their ROI
+#: margin, and their largest accepted correction (the default 200 mm would refuse a few).
+GLOBAL_REACH_M = 0.22
+
+
 def pipeline_config(set_name: str, min_constraint: float | None = None):
-    """The default pipeline config; the ±150 mm set widens the ROI (it must hold the part).
+    """The default pipeline config; the ±150 mm sets widen the ROI (it must hold the part) and
+    the largest correction the gates accept.
 
     ``min_constraint`` overrides the constraint gate (0 switches it off, for a threshold sweep);
     ``REGISTRATION_OVERRIDES`` (from ``--registration``) the registration settings and
@@ -131,10 +137,12 @@ def pipeline_config(set_name: str, min_constraint: float | None = None):
     if min_constraint is not None:
         cfg = cfg.model_copy(update={
             "gates": cfg.gates.model_copy(update={"min_constraint": min_constraint})})
-    if set_name in ("global", "stress"):
+    if set_name in ("global", "stress"):  # ±150 mm in x and in y: up to 212 mm off nominal
         filters = cfg.filters.model_copy(update={
-            "roi": cfg.filters.roi.model_copy(update={"margin_m": 0.22})})
-        cfg = cfg.model_copy(update={"filters": filters})
+            "roi": cfg.filters.roi.model_copy(update={"margin_m": GLOBAL_REACH_M})})
+        gates = cfg.gates.model_copy(update={"max_translation_mm": max(
+            cfg.gates.max_translation_mm, GLOBAL_REACH_M * 1e3)})
+        cfg = cfg.model_copy(update={"filters": filters, "gates": gates})
     return cfg
 
 
@@ -296,7 +304,8 @@ def run_real(quick: bool) -> list[dict]:
     gcfg = RegistrationConfig(
         global_init={"mode": "always", "voxel_m": 0.004, "fpfh_radius_m": 0.02,
                      "normal_radius_m": 0.008, "attempts": 3, "max_correspondence_m": 0.006,
-                     "yaw_starts_deg": []},  # a hand-held scan has no known "up"
+                     # a hand-held scan has no known "up"
+                     "yaw_starts_deg": [], "planar_search": False},
     )
     for name, (P, N) in models.items():
         poses = []

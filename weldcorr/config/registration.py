@@ -61,10 +61,25 @@ class GlobalInitConfig(BaseModel):
         description="a global candidate whose local fit has less fitness (and is not the best "
         "so far) is judged without the visibility and mesh refinements (saves time)",
     )
+    planar_search: bool = Field(
+        default=True,
+        description="before RANSAC, search every turn (within planar_yaw_range_deg) and slide "
+        "of the part on its table (base z up; weldcorr/registration/planar.py); off for "
+        "scenes with no known up, such as hand-held scans",
+    )
+    planar_starts: int = Field(default=4, ge=1, le=20,
+                               description="best planar poses the local ICP refines")
+    planar_yaw_range_deg: float = Field(
+        default=45.0, gt=0.0, le=180.0,
+        description="turns searched, either way (the largest you expect; deg)")
+    planar_yaw_step_deg: float = Field(default=5.0, gt=0.0, le=45.0)
+    planar_cell_m: float = Field(default=0.01, gt=0.0, le=0.1,
+                                 description="occupancy grid cell of the planar search")
     yaw_starts_deg: tuple[float, ...] = Field(
-        default=(-40.0, -20.0, 20.0, 40.0),
+        default=(),
         description="after the RANSAC candidates, local ICP starts turned about the vertical "
-        "(base z) through the model's centroid by these angles (empty: none)",
+        "(base z) through the model's centroid by these angles (empty: none; the planar "
+        "search covers them)",
     )
 
 

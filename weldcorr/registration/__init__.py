@@ -1,6 +1,7 @@
 """Registration of a part's CAD samples to the camera's cloud: the pose core's accuracy.
 
-- ``align``: robust LM ICP from the nominal pose, FPFH + RANSAC global search when needed.
+- ``align``: robust LM ICP from the nominal pose; when needed a global search (every turn and
+  slide on the table, then FPFH + RANSAC).
 - ``RegistrationResult`` / ``Constraint`` / ``FitnessPeak``: the correction, its quality, its weak
   directions and whether the fit is a peak of fitness along them.
 - ``register_point_to_point``: the plain ICP baseline the benchmark compares against.

@@ -5,17 +5,18 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from weldcorr.config.registration import RegistrationConfig
+from weldcorr.config.registration import GlobalInitConfig, RegistrationConfig
 from weldcorr.errors import InputError
 from weldcorr.registration.geometry import transform
 from weldcorr.registration.global_init import global_candidates, yaw_starts
 from weldcorr.registration.native import LocalFit, register_native
 from weldcorr.registration.peak import fitness_peak
+from weldcorr.registration.planar import planar_starts
 from weldcorr.registration.quality import constraint_of_fit, fitness_rmse, inlier_share
 from weldcorr.registration.rays import information_along_rays, refine_along_rays
 from weldcorr.registration.result import Constraint, FitnessPeak, RegistrationResult
@@ -229,6 +230,28 @@ def _better(a: RegistrationResult, b: RegistrationResult, accept: Accept | None)
     return np.nan_to_num(a.rmse_m, nan=np.inf) < np.nan_to_num(b.rmse_m, nan=np.inf)
 
 
+def _global_starts(P, N, Q, gi: GlobalInitConfig, viewpoint,
+                   spent_ms: list[float]) -> Iterator[tuple[str, np.ndarray]]:
+    """The global search's starts for the local ICP, best bets first, each search run only
+    when the starts before it did not do: ("planar" | "ransac" | "yaw", 4x4 correction). Each
+    search's time goes onto ``spent_ms``."""
+    searches = []
+    if gi.planar_search:  # the part slid and turned on its table
+        searches.append(("planar", lambda: planar_starts(
+            P, Q, gi.planar_starts, gi.planar_yaw_range_deg, gi.planar_yaw_step_deg,
+            gi.planar_cell_m)))
+    searches.append(("ransac", lambda: global_candidates(P, N, Q, gi, viewpoint)))
+    searches.append(("yaw", lambda: yaw_starts(P.mean(axis=0), gi.yaw_starts_deg)))
+    for source, search in searches:
+        t0 = time.perf_counter()
+        starts = search()
+        ms = (time.perf_counter() - t0) * 1e3
+        log.info("global search (%s): %d starts in %.0f ms", source, len(starts), ms)
+        spent_ms.append(ms)
+        for T in starts:
+            yield source, T
+
+
 def align(
     model_pts: np.ndarray,
     model_normals: np.ndarray,
@@ -316,21 +339,18 @@ def align(
         ok = accept(best) if accept is not None else best.fitness >= FALLBACK_MIN_FITNESS
         if ok:
             return best
-    t2 = time.perf_counter()
-    candidates = global_candidates(P, N, Q, cfg.global_init, viewpoint)
-    candidates += yaw_starts(P.mean(axis=0), cfg.global_init.yaw_starts_deg)
-    t3 = time.perf_counter()
-    log.info("local result fitness %.3f; global search gave %d candidates in %.0f ms",
-             best.fitness, len(candidates), (t3 - t2) * 1e3)
     best_rough = -1.0
     # an unrefined candidate has no ray information: unknown, where the refinement would run
     rough_uncertainty = Uncertainty.unknown() if _rays_due(surface, cfg, viewpoint) else None
-    for T_g in candidates:
+    log.info("local result fitness %.3f refused: global search", best.fitness)
+    spent_ms: list[float] = []  # by the searches so far
+    for source, T_g in _global_starts(P, N, Q, cfg.global_init, viewpoint, spent_ms):
         t4 = time.perf_counter()
         fit = _local(P, N, Q, cfg, T_g, viewpoint)
         rough = _finish(fit, P, N, tree, cfg, f"global+{cfg.backend}", True, {}, viewpoint,
                         rough_uncertainty)
         rough_fitness = float(np.nan_to_num(rough.fitness, nan=0.0))
+        log.debug("%s start: fitness %.3f after the local ICP", source, rough_fitness)
         # refine the promising candidates, and always the best so far (a model seen from one
         # side, such as a 360-degree scan, never reaches a high fitness)
         polish = rough_fitness >= cfg.global_init.polish_min_fitness or rough_fitness > best_rough
@@ -338,7 +358,7 @@ def align(
         if polish:
             fit, Pv, Nv, unc = _polish(fit, P, N, Q, cfg, viewpoint, resample, surface, M, MN,
                                        MR)
-        timings = dict(best.timings_ms, **{"global": (t3 - t2) * 1e3},
+        timings = dict(best.timings_ms, **{"global": sum(spent_ms)},
                        refine=(time.perf_counter() - t4) * 1e3)
         if polish:
             cand = _finish(fit, Pv, Nv, tree, cfg, f"global+{cfg.backend}", True, timings,

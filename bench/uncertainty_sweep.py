@@ -1,0 +1,116 @@
+"""Uncertainty gate sweep: what tighter ``gates.max_uncertainty_*`` limits would have accepted.
+
+Reads one or more ``pose_bench.json`` files (runs with the gates on) and, for each pair of
+limits at or below the ones the runs used, counts the accepted scenes that would stay accepted,
+how many of them are within the issue-4 target (mean <= 0.3 mm, max <= 1.0 mm, rotation <= 0.1
+deg) and how many are not. Tightening a gate only removes accepted results, so a gated run holds
+all it needs; the part-missing, swapped and weak (pipe) scenes are left out (never accepted).
+
+    .venv/bin/python bench/uncertainty_sweep.py bench/results/pose_bench.json
+    .venv/bin/python bench/uncertainty_sweep.py RUN1/pose_bench.json RUN2/pose_bench.json \
+        --deg 0.08,0.06,0.05,0.04 --mm 0.2,0.15,0.1
+
+Prints one table over all files; ``--json`` prints the rows instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from weldcorr.config.gates import GatesConfig  # noqa: E402
+
+TARGET_MEAN_MM, TARGET_MAX_MM, TARGET_ROT_DEG = 0.3, 1.0, 0.1
+_GATES = GatesConfig()
+DEFAULT_DEG, DEFAULT_MM = _GATES.max_uncertainty_deg, _GATES.max_uncertainty_mm
+SKIPPED_SETS = ("weak", "adversarial")
+
+
+def _floats(text: str, flag: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise SystemExit(f"{flag}: expected comma-separated numbers, got {text!r}") from None
+    if not values or any(v <= 0 for v in values):
+        raise SystemExit(f"{flag}: expected positive numbers, got {text!r}")
+    return sorted(set(values), reverse=True)
+
+
+def load_rows(paths: list[Path]) -> list[dict]:
+    """The scenes of the given runs with a true part (the sets that can be in target)."""
+    rows = []
+    for path in paths:
+        try:
+            scenes = json.loads(path.read_text())["scenes"]
+            picked = [s for s in scenes
+                      if s["set"] not in SKIPPED_SETS and s.get("truth_present", True)]
+            for s in picked:
+                float(s["mean_mm"]), float(s["max_mm"]), float(s["rot_deg"]), bool(s["accepted"])
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+            raise SystemExit(f"{path}: not a pose_bench.json ({type(exc).__name__}: {exc})"
+                             ) from None
+        for s in picked:
+            if "sigma_mm" not in s or "sigma_deg" not in s:
+                raise SystemExit(f"{path}: scene {s.get('name')} has no sigma_mm/sigma_deg "
+                                 "(a run from before the uncertainty figures)")
+        rows += picked
+    return rows
+
+
+def in_target(s: dict) -> bool:
+    return (s["mean_mm"] <= TARGET_MEAN_MM and s["max_mm"] <= TARGET_MAX_MM
+            and s["rot_deg"] <= TARGET_ROT_DEG)
+
+
+def sweep(rows: list[dict], degs: list[float], mms: list[float]) -> list[dict]:
+    """Per (deg, mm) limit pair: accepted, within target, outside target."""
+    accepted = [s for s in rows if s["accepted"]]
+    out = []
+    for deg in degs:
+        for mm in mms:
+            keep = [s for s in accepted if s["sigma_deg"] <= deg and s["sigma_mm"] <= mm]
+            good = sum(map(in_target, keep))
+            out.append({"max_uncertainty_deg": deg, "max_uncertainty_mm": mm,
+                        "scenes": len(rows), "accepted": len(keep), "within_target": good,
+                        "outside_target": len(keep) - good})
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", type=Path, help="pose_bench.json files")
+    ap.add_argument("--deg", default="0.08,0.06,0.05,0.045,0.04,0.035",
+                    help="rotation limits to try (deg, 1 sigma)")
+    ap.add_argument("--mm", default="0.2,0.15,0.12,0.1", help="vertex RMS limits (mm, 1 sigma)")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    degs, mms = _floats(args.deg, "--deg"), _floats(args.mm, "--mm")
+    rows = load_rows(args.runs)
+    if not rows:
+        raise SystemExit("no scenes with a true part in these runs")
+    if max(degs) > DEFAULT_DEG or max(mms) > DEFAULT_MM:
+        print(f"note: limits above the defaults ({DEFAULT_DEG} deg, {DEFAULT_MM} mm) count only "
+              "what the runs' gates let through", file=sys.stderr)
+    table = sweep(rows, degs, mms)
+    if args.json:
+        print(json.dumps(table, indent=1))
+        return 0
+    missed = [s for s in rows if s["accepted"] and not in_target(s)]
+    print(f"{len(rows)} scenes, {sum(s['accepted'] for s in rows)} accepted, "
+          f"{len(missed)} of them outside the target")
+    for s in missed:
+        print(f"  outside: {s['name']}  mean {s['mean_mm']:.3f} mm  max {s['max_mm']:.3f} mm  "
+              f"rot {s['rot_deg']:.3f} deg  | sigma {s['sigma_mm']:.3f} mm "
+              f"{s['sigma_deg']:.4f} deg")
+    print(f"{'deg':>6} {'mm':>5} {'accepted':>9} {'in target':>10} {'outside':>8}")
+    for r in table:
+        print(f"{r['max_uncertainty_deg']:6.3f} {r['max_uncertainty_mm']:5.2f} "
+              f"{r['accepted']:9d} {r['within_target']:10d} {r['outside_target']:8d}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,105 @@
+"""Planar search: every turn and slide of a part on its table, scored on an occupancy grid."""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+from tests.weldcorr.registration.synthetic import scene_of, vertex_errors, yaw_about
+from weldcorr.config.registration import RegistrationConfig
+from weldcorr.registration import align
+from weldcorr.registration.planar import planar_starts
+
+
+def _yaw_deg(T: np.ndarray) -> float:
+    return math.degrees(math.atan2(T[1, 0], T[0, 0]))
+
+
+def _clutter(seed: int) -> np.ndarray:
+    """A block beside the part and a few hundred stray points: what a ROI holds besides it."""
+    rng = np.random.default_rng(seed)
+    block = rng.uniform((0.20, 0.10, 0.0), (0.30, 0.18, 0.06), (3000, 3))
+    stray = rng.uniform((-0.3, -0.3, 0.0), (0.4, 0.4, 0.15), (300, 3))
+    return np.vstack([block, stray])
+
+
+def test_the_best_start_lies_near_the_true_pose(part):
+    mesh, pts, _ = part
+    centre = pts.mean(axis=0)
+    for yaw, shift in ((35.0, (0.14, -0.11, 0.0)), (-42.0, (-0.15, 0.12, 0.0)),
+                       (8.0, (0.0, 0.15, 0.0))):
+        C = yaw_about(math.radians(yaw), centre, shift)
+        scene = np.vstack([scene_of(mesh, C, 61, n=20000), _clutter(7)])
+        starts = planar_starts(pts, scene)
+        assert 1 <= len(starts) <= 4
+        best = starts[0]
+        err = vertex_errors(mesh.vertices, C, best)
+        # within a grid cell and a yaw step: what the local ICP captures
+        assert err.mean() < 0.015, (yaw, err.mean())
+        assert abs(_yaw_deg(best @ np.linalg.inv(C))) <= 3.0, (yaw, _yaw_deg(best))
+        assert np.allclose(best[2], [0, 0, 1, 0]) and np.allclose(best[:3, 2], [0, 0, 1])
+
+
+def test_starts_are_distinct_and_as_many_as_asked(part):
+    mesh, pts, _ = part
+    C = yaw_about(math.radians(20.0), pts.mean(axis=0), (0.05, 0.05, 0.0))
+    scene = np.vstack([scene_of(mesh, C, 62, n=20000), _clutter(8)])
+    starts = planar_starts(pts, scene, count=6)
+    assert len(starts) == 6
+    centre = pts.mean(axis=0)
+    for i, a in enumerate(starts):
+        for b in starts[:i]:  # where each puts the part's centre, and its turn
+            apart = np.linalg.norm(a[:3, :3] @ centre + a[:3, 3] - b[:3, :3] @ centre - b[:3, 3])
+            assert abs(_yaw_deg(a @ np.linalg.inv(b))) > 10.0 - 1e-6 or apart > 0.03 - 1e-6
+    two = planar_starts(pts, scene, count=2)
+    assert len(two) == 2 and all(np.allclose(x, y) for x, y in zip(two, starts[:2], strict=True))
+
+
+def test_nothing_to_search_gives_no_start(part):
+    _, pts, _ = part
+    assert planar_starts(pts, np.empty((0, 3))) == []
+    assert planar_starts(np.empty((0, 3)), pts) == []
+
+
+def test_align_tries_the_planar_starts_first(part, caplog):
+    """A part slid 200 mm and turned 40 degrees: the global search's first start is the planar
+    search's best, already the right pose, so RANSAC never runs."""
+    mesh, pts, normals = part
+    C = yaw_about(math.radians(40.0), pts.mean(axis=0), (-0.15, 0.13, 0.0))
+    scene = np.vstack([scene_of(mesh, C, 63, n=20000), _clutter(9)])
+    first_global = []
+
+    def accept(result) -> bool:  # the truth as the gate
+        if result.used_global and not first_global:
+            first_global.append(result)
+        return vertex_errors(mesh.vertices, C, result.T).max() < 1e-3
+
+    cfg = RegistrationConfig(centroid_start=False)
+    local = align(pts, normals, scene, RegistrationConfig(centroid_start=False,
+                                                          global_init={"mode": "never"}))
+    assert vertex_errors(mesh.vertices, C, local.T).max() > 5e-3  # ICP alone cannot bridge it
+    with caplog.at_level(logging.INFO, logger="weldcorr.registration.align"):
+        result = align(pts, normals, scene, cfg, accept=accept)
+    assert vertex_errors(mesh.vertices, C, first_global[0].T).max() < 1e-3
+    assert vertex_errors(mesh.vertices, C, result.T).max() < 1e-3
+    assert "global search (planar): 4 starts" in caplog.text
+    assert "global search (ransac)" not in caplog.text
+
+
+def test_a_range_below_one_step_still_searches_the_slide(part):
+    mesh, pts, _ = part
+    C = yaw_about(0.0, pts.mean(axis=0), (0.12, -0.09, 0.0))
+    scene = np.vstack([scene_of(mesh, C, 64, n=20000), _clutter(10)])
+    best = planar_starts(pts, scene, yaw_range_deg=2.0, yaw_step_deg=5.0)[0]
+    assert abs(_yaw_deg(best)) < 1e-9  # only the unturned pose was tried
+    assert vertex_errors(mesh.vertices, C, best).mean() < 0.01
+
+
+def test_a_scene_too_wide_for_the_grid_is_not_searched(part, caplog):
+    _, pts, _ = part
+    far = np.vstack([pts, pts + (30.0, 30.0, 0.0)])  # 40 m apart: no ROI, or a units mix-up
+    with caplog.at_level(logging.WARNING, logger="weldcorr.registration.planar"):
+        assert planar_starts(pts, far) == []
+    assert "planar search skipped" in caplog.text
