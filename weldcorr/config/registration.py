@@ -76,10 +76,9 @@ class GlobalInitConfig(BaseModel):
     planar_cell_m: float = Field(default=0.01, gt=0.0, le=0.1,
                                  description="occupancy grid cell of the planar search")
     yaw_starts_deg: tuple[float, ...] = Field(
-        default=(),
+        default=(-40.0, -20.0, 20.0, 40.0),
         description="after the RANSAC candidates, local ICP starts turned about the vertical "
-        "(base z) through the model's centroid by these angles (empty: none; the planar "
-        "search covers them)",
+        "(base z) through the model's centroid by these angles (empty: none)",
     )
 
 

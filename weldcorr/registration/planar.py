@@ -18,6 +18,8 @@ import logging
 
 import numpy as np
 
+from weldcorr.registration.geometry import rotation_from_vector
+
 log = logging.getLogger(__name__)
 
 #: Two starts closer than this in translation (m) and in yaw (deg) are one: the local ICP
@@ -35,8 +37,8 @@ def _cells(pts: np.ndarray, lo: np.ndarray, cell_m: float) -> np.ndarray:
 
 
 def _yaw(angle_rad: float) -> np.ndarray:
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    """Rotation about base z."""
+    return rotation_from_vector(np.array([0.0, 0.0, angle_rad]))
 
 
 def planar_starts(model_pts: np.ndarray, scene_pts: np.ndarray, count: int = 4,
