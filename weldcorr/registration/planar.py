@@ -74,7 +74,8 @@ def planar_starts(model_pts: np.ndarray, scene_pts: np.ndarray, count: int = 4,
     grown[:, :, :-1] |= occ[:, :, 1:]
     m = int(np.ceil(2 * reach / cell_m)) + 1  # the model's footprint fits in m x m cells
     size = (nx + m, ny + m)  # no wrap-around for any shift that overlaps the grid
-    z0, z1 = _cells(P, lo, cell_m)[:, 2].min(), _cells(P, lo, cell_m)[:, 2].max() + 1
+    pz = _cells(P, lo, cell_m)[:, 2]
+    z0, z1 = int(pz.min()), int(pz.max()) + 1
     layers = slice(max(z0 - 1, 0), min(z1 + 1, nz))  # the model's height (yaw keeps it)
     nz = layers.stop - layers.start
     scene_f = np.fft.rfft2(grown[:, :, layers].astype(np.float32), s=size, axes=(0, 1))
@@ -97,7 +98,8 @@ def planar_starts(model_pts: np.ndarray, scene_pts: np.ndarray, count: int = 4,
         corr = np.fft.irfft2((scene_f * np.conj(np.fft.rfft2(foot, s=size, axes=(0, 1))))
                              .sum(axis=2), s=size)
         # shifts a (cells) from -(m - 1) to nx - 1, stored modulo the size
-        top = np.argpartition(corr.ravel(), -PEAKS_PER_YAW)[-PEAKS_PER_YAW:]
+        k = min(PEAKS_PER_YAW, corr.size)
+        top = np.argpartition(corr.ravel(), -k)[-k:]
         for flat in top:
             a, b = np.unravel_index(flat, size)
             a = a - size[0] if a >= nx else a
