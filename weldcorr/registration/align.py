@@ -347,7 +347,7 @@ def align(
     for source, T_g in _global_starts(P, N, Q, cfg.global_init, viewpoint, spent_ms):
         t4 = time.perf_counter()
         fit = _local(P, N, Q, cfg, T_g, viewpoint)
-        rough = _finish(fit, P, N, tree, cfg, f"global+{cfg.backend}", True, {}, viewpoint,
+        rough = _finish(fit, P, N, tree, cfg, f"{source}+{cfg.backend}", True, {}, viewpoint,
                         rough_uncertainty)
         rough_fitness = float(np.nan_to_num(rough.fitness, nan=0.0))
         log.debug("%s start: fitness %.3f after the local ICP", source, rough_fitness)
@@ -361,7 +361,7 @@ def align(
         timings = dict(best.timings_ms, **{"global": sum(spent_ms)},
                        refine=(time.perf_counter() - t4) * 1e3)
         if polish:
-            cand = _finish(fit, Pv, Nv, tree, cfg, f"global+{cfg.backend}", True, timings,
+            cand = _finish(fit, Pv, Nv, tree, cfg, f"{source}+{cfg.backend}", True, timings,
                            viewpoint, unc)
         else:  # judged as it is: the rough figures are the candidate's
             cand = dataclasses.replace(rough, timings_ms=dict(timings, **rough.timings_ms))

@@ -29,7 +29,7 @@ def test_global_init_recovers_large_displacement(part):
     result = align(pts, normals, scene, cfg, viewpoint=CAMERA)
     err = vertex_errors(mesh.vertices, C, result.T)
     assert result.used_global
-    assert result.method.startswith("global+")
+    assert result.method.split("+")[0] in ("planar", "ransac", "yaw")  # the start it came from
     assert err.mean() < 0.3e-3 and err.max() < 1.0e-3, (err.mean(), err.max())
 
 

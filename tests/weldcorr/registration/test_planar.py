@@ -84,6 +84,7 @@ def test_align_tries_the_planar_starts_first(part, caplog):
         result = align(pts, normals, scene, cfg, accept=accept)
     assert vertex_errors(mesh.vertices, C, first_global[0].T).max() < 1e-3
     assert vertex_errors(mesh.vertices, C, result.T).max() < 1e-3
+    assert result.method == "planar+native"  # the start the result came from
     assert "global search (planar): 4 starts" in caplog.text
     assert "global search (ransac)" not in caplog.text
 
