@@ -122,8 +122,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="camera distance from the work area's centre (m; Kinect v2: 0.5-4.5)")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results"))
     args = ap.parse_args(argv)
-    if not 0.5 <= args.distance <= 4.5:
-        ap.error(f"--distance must lie in the Kinect v2's range 0.5-4.5 m, got {args.distance}")
+    from cad.camera import Intrinsics
+
+    near, far = Intrinsics.kinect_v2().min_range_m, Intrinsics.kinect_v2().max_range_m
+    if not near <= args.distance <= far:
+        ap.error(f"--distance must lie in the Kinect v2's range {near}-{far} m, "
+                 f"got {args.distance}")
     parts = [p for p in args.parts.split(",") if p]
     tilts = [float(t) for t in args.tilts.split(",")]
     azimuths = list(np.arange(0.0, 360.0, args.azimuth_step))

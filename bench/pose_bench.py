@@ -483,8 +483,11 @@ def main(argv: list[str] | None = None) -> int:
             values = [float(v) for v in args.camera.split(",")]
         except ValueError:
             ap.error(f"--camera takes AZIMUTH,TILT[,DISTANCE] numbers, got {args.camera!r}")
-        if len(values) not in (2, 3) or (len(values) == 3 and not 0.5 <= values[2] <= 4.5):
-            ap.error("--camera takes AZIMUTH,TILT[,DISTANCE] with a distance of 0.5-4.5 m "
+        from cad.camera import Intrinsics
+
+        near, far = Intrinsics.kinect_v2().min_range_m, Intrinsics.kinect_v2().max_range_m
+        if len(values) not in (2, 3) or (len(values) == 3 and not near <= values[2] <= far):
+            ap.error(f"--camera takes AZIMUTH,TILT[,DISTANCE] with a distance of {near}-{far} m "
                      f"(the Kinect v2's range), got {args.camera!r}")
         CAMERA.update(azimuth_deg=values[0], tilt_deg=values[1])
         if len(values) == 3:

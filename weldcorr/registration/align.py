@@ -342,7 +342,7 @@ def align(
     best_rough = -1.0
     # an unrefined candidate has no ray information: unknown, where the refinement would run
     rough_uncertainty = Uncertainty.unknown() if _rays_due(surface, cfg, viewpoint) else None
-    log.info("local result fitness %.3f refused: global search", best.fitness)
+    log.info("local result fitness %.3f; global search (mode %s)", best.fitness, mode)
     spent_ms: list[float] = []  # by the searches so far
     for source, T_g in _global_starts(P, N, Q, cfg.global_init, viewpoint, spent_ms):
         t4 = time.perf_counter()

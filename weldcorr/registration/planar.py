@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 
 import numpy as np
+from scipy import ndimage
 
 from weldcorr.registration.geometry import rotation_from_vector
 
@@ -65,13 +66,7 @@ def planar_starts(model_pts: np.ndarray, scene_pts: np.ndarray, count: int = 4,
     occ = np.zeros((nx, ny, nz), dtype=bool)
     qi = _cells(Q, lo, cell_m)
     occ[qi[:, 0], qi[:, 1], qi[:, 2]] = True
-    grown = occ.copy()  # one cell in each of the six directions
-    grown[1:] |= occ[:-1]
-    grown[:-1] |= occ[1:]
-    grown[:, 1:] |= occ[:, :-1]
-    grown[:, :-1] |= occ[:, 1:]
-    grown[:, :, 1:] |= occ[:, :, :-1]
-    grown[:, :, :-1] |= occ[:, :, 1:]
+    grown = ndimage.binary_dilation(occ)  # one cell in each of the six directions
     m = int(np.ceil(2 * reach / cell_m)) + 1  # the model's footprint fits in m x m cells
     size = (nx + m, ny + m)  # no wrap-around for any shift that overlaps the grid
     pz = _cells(P, lo, cell_m)[:, 2]
