@@ -88,14 +88,17 @@ def test_a_fit_slid_along_the_part_is_refused_as_no_peak_of_fitness(tmp_path):
     assert not result.accepted or err < 1e-3, (err, result.reasons)
     assert any("not a peak of fitness" in r for r in result.reasons), result.reasons
     assert result.peak.gain > 0.0
-    # the gate is what refuses it: without the probes (and without the uncertainty gate, which
-    # refuses it too) the same wrong fit is accepted
-    off = PipelineConfig.model_validate({
-        "registration": {"peak_steps_m": []},
-        "gates": {"max_uncertainty_mm": 100.0, "max_uncertainty_deg": 100.0}})
-    unguarded, err_unguarded = run(off)
-    assert unguarded.accepted and err_unguarded > 2e-3, (err_unguarded, unguarded.reasons)
-    # the uncertainty gate alone: the pixels hold that pose only to about 0.7 mm
+    # without the probes the uncertainty gate refuses it too: along the length the ray step
+    # finds too little information to move the part (it keeps the closest-point step's value),
+    # so the pixels are not counted as holding that direction
     alone, err_alone = run(PipelineConfig.model_validate({"registration": {"peak_steps_m": []}}))
-    assert not alone.accepted or err_alone < 1e-3, (err_alone, alone.reasons)
-    assert any(r.startswith("uncertain: ") for r in alone.reasons), alone.reasons
+    assert not alone.accepted and err_alone > 2e-3, (err_alone, alone.reasons)
+    assert ("uncertain: the measured points do not hold every direction of the pose"
+            in alone.reasons), alone.reasons
+    # the gates are what refuse it: without the probes, the ray step (and with it the
+    # uncertainty) and the free-space gate, the wrong fit along the length is accepted
+    bare = PipelineConfig.model_validate({
+        "registration": {"peak_steps_m": [], "ray_refine": False},
+        "gates": {"max_free_space": 1.0}})
+    unguarded, err_unguarded = run(bare)
+    assert unguarded.accepted and err_unguarded > 2e-3, (err_unguarded, unguarded.reasons)

@@ -22,7 +22,9 @@ it). Points
 beside a depth step (``beside_step``, when the caller passes what the camera saw beside each)
 are left out: their returns may mix in the far side. The step is Gauss-Newton on the pairs of
 the current pose, re-paired at every pose, with the guards of the closest-point refinement
-(clamped steps, weakly held directions frozen).
+(clamped steps, weakly held directions frozen). The information it reports for the
+uncertainty (``information_along_rays``) leaves the frozen directions out, so that a direction
+this step did not fit is never reported as held by these points.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ import numpy as np
 from weldcorr.config.registration import RegistrationConfig
 from weldcorr.registration import kernels
 from weldcorr.registration.geometry import cross_rows, translation, twist_to_matrix
-from weldcorr.registration.surface import MeshSurface, clamped_step, without_weak
+from weldcorr.registration.surface import MeshSurface, clamped_step, held_projector, without_weak
 
 log = logging.getLogger(__name__)
 
@@ -186,15 +188,19 @@ def information_along_rays(surface: MeshSurface, scene_pts: np.ndarray, viewpoin
     """The information matrix (6x6, twist about ``surface.centre``: rotation rad, translation
     m, base frame) the measured points carry about the pose T, weighted as the ray refinement
     weighs them (returns / spread^2 of their incidence band, Tukey). Its inverse is the
-    covariance of the correction (``weldcorr.registration.uncertainty``). None with too few
-    pairs."""
+    covariance of the correction (``weldcorr.registration.uncertainty``). A direction held
+    with less than ``cfg.surface_min_information`` gets none: the ray refinement leaves it
+    where the earlier steps put it, so these points say nothing of its error (the matrix is
+    then singular, and the uncertainty infinite). None with too few pairs."""
     rays = _Rays(surface, scene_pts, viewpoint, T, cfg, neighbours, returns)
     if len(rays) < 20:
         return None
     eq = rays.normal_equations(np.asarray(T, dtype=float))
     if eq is None or np.count_nonzero(eq[3]) < 6:
         return None
-    return eq[0]
+    H, _, h, w = eq
+    proj = held_projector(H, h, float(w.sum()), cfg.surface_min_information)
+    return proj.T @ H @ proj
 
 
 def refine_along_rays(

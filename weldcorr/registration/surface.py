@@ -118,19 +118,25 @@ def clamped_step(delta: np.ndarray) -> np.ndarray:
     return delta * scale
 
 
-def without_weak(H, g, P, n_used, min_information):
-    """H and g with the weakly held directions removed (no step there).
-
-    Rotations are scaled by the radius of gyration of the paired points, and the eigenvalues
-    divided by ``n_used``, the number of pairs or, for weighted pairs, the sum of their
-    weights (as in ``quality.constraint_of_fit``): a direction below ``min_information`` is
-    held only by outliers and clutter and keeps the ICP's value.
-    """
+def held_projector(H, P, n_used, min_information) -> np.ndarray:
+    """6x6 projector onto the directions of ``H`` (twist: rotation rad, translation m) held
+    with at least ``min_information``: rotations scaled by the radius of gyration of the paired
+    points ``P``, eigenvalues divided by ``n_used``, the number of pairs or, for weighted pairs,
+    the sum of their weights (as in ``quality.constraint_of_fit``). The identity when every
+    direction is held."""
     rg = max(float(np.sqrt(np.mean(np.sum((P - P.mean(axis=0)) ** 2, axis=1)))), 1e-6)
     D = np.diag([1.0 / rg] * 3 + [1.0] * 3)
     w, U = np.linalg.eigh(D @ H @ D / max(n_used, 1))
     strong = U[:, w >= min_information]
-    proj = D @ strong @ strong.T @ np.linalg.inv(D)  # projector in the unscaled coordinates
+    return D @ strong @ strong.T @ np.linalg.inv(D)  # in the unscaled coordinates
+
+
+def without_weak(H, g, P, n_used, min_information):
+    """H and g with the weakly held directions removed (no step there; see ``held_projector``):
+    a direction below ``min_information`` is held only by outliers and clutter and keeps the
+    ICP's value.
+    """
+    proj = held_projector(H, P, n_used, min_information)
     weak = np.eye(6) - proj
     return proj.T @ H @ proj + weak.T @ weak * float(np.trace(H)), proj.T @ g
 

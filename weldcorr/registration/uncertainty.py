@@ -3,7 +3,9 @@
 The final refinement along the camera's rays (``rays.py``) weighs each measured point by the
 spread its own residuals show at its incidence, so its Gauss-Newton matrix ``H = J^T W J`` is the
 information the data carry about the pose; its inverse is the covariance of the correction
-(for independent pixel noise: a lower bound where the noise is correlated). Mapped onto the
+(for independent pixel noise: a lower bound where the noise is correlated). A direction that
+refinement left frozen carries no information in it (its value is not the rays'), so its
+figures are infinite. Mapped onto the
 part's vertices it says how far, one standard deviation, the correction may move the part
 from where the data put it; the gate (``GatesConfig.max_uncertainty_mm`` / ``_deg``) refuses a
 correction whose figures exceed its limits.

@@ -224,21 +224,35 @@ def test_align_checks_the_measured_neighbours(part, tilted):
               measured_neighbours=np.zeros((3, 4, 3)))
 
 
-def test_a_direction_held_by_a_handful_of_points_keeps_its_value():
-    """4000 points on a slab's top and 3 on its side: the side's direction has normalized
+def test_a_direction_held_by_a_handful_of_points_keeps_its_value_and_counts_as_unheld():
+    """4000 points on a slab's top, 1000 on its +y side and 3 on its +x side: x has normalized
     information below ``surface_min_information`` (weights 1/sigma^2 normalized by their sum)
-    and gets no step, as in the surface refinement."""
+    and gets no step, as in the surface refinement; the information reported for the
+    uncertainty then holds nothing along it (the fit did not use it), so the uncertainty is
+    infinite. Without the guard the 3 points pull x, and the uncertainty is finite."""
+    from weldcorr.registration.rays import information_along_rays
+    from weldcorr.registration.uncertainty import from_information
+
     slab = trimesh.creation.box(extents=(0.2, 0.2, 0.01))
     slab.apply_translation((0.0, 0.0, -0.005))
     rng = np.random.default_rng(4)
-    view = np.array([0.5, 0.0, 0.6])
+    view = np.array([0.5, 0.5, 0.6])
     top = np.column_stack([rng.uniform(-0.09, 0.09, (4000, 2)), rng.normal(0.0, 0.0005, 4000)])
-    side = np.column_stack([np.full(3, 0.1), rng.uniform(-0.05, 0.05, 3), np.full(3, -0.005)])
+    y_side = np.column_stack([rng.uniform(-0.09, 0.09, 1000), rng.normal(0.1, 0.0005, 1000),
+                              rng.uniform(-0.009, -0.001, 1000)])
+    x_side = np.column_stack([np.full(3, 0.1), rng.uniform(-0.05, 0.05, 3), np.full(3, -0.005)])
     start = _nudged(np.eye(4), np.zeros(3), (0.001, 0.0, 0.0), (0.0, 0.0, 0.0))
-    T, _, _ = refine_along_rays(MeshSurface.of(slab), np.vstack([top, side]), view, start,
-                                RegistrationConfig())
+    pts, surface, cfg = np.vstack([top, y_side, x_side]), MeshSurface.of(slab), RegistrationConfig()
+
+    def sd_mm(T, config):
+        H = information_along_rays(surface, pts, view, T, config)
+        return from_information(H, surface.centre, slab.vertices).vertex_rms_mm
+
+    T, _, _ = refine_along_rays(surface, pts, view, start, cfg)
     assert abs(T[0, 3] - 0.001) < 2e-5, T[0, 3]  # x keeps the start's value
+    assert sd_mm(T, cfg) == np.inf  # and is not reported as held
     held = RegistrationConfig(surface_min_information=0.0)
-    T_free, _, _ = refine_along_rays(MeshSurface.of(slab), np.vstack([top, side]), view, start,
-                                     held)
+    T_free, _, _ = refine_along_rays(surface, pts, view, start, held)
     assert abs(T_free[0, 3]) < 2e-4, T_free[0, 3]  # without the guard the 3 points pull it
+    assert np.isfinite(sd_mm(T_free, held))
+
