@@ -21,9 +21,10 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from pose_bench import TARGET_MAX_MM, TARGET_MEAN_MM, TARGET_ROT_DEG  # noqa: E402
+
 from weldcorr.config.gates import GatesConfig  # noqa: E402
 
-TARGET_MEAN_MM, TARGET_MAX_MM, TARGET_ROT_DEG = 0.3, 1.0, 0.1
 _GATES = GatesConfig()
 DEFAULT_DEG, DEFAULT_MM = _GATES.max_uncertainty_deg, _GATES.max_uncertainty_mm
 SKIPPED_SETS = ("weak", "adversarial")

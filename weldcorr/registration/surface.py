@@ -17,7 +17,7 @@ import numpy as np
 
 from weldcorr.config.registration import RegistrationConfig
 from weldcorr.registration import kernels
-from weldcorr.registration.geometry import translation, twist_to_matrix
+from weldcorr.registration.geometry import radius_of_gyration, translation, twist_to_matrix
 from weldcorr.registration.native import _normal_equations, _residuals, scene_normals
 
 log = logging.getLogger(__name__)
@@ -124,7 +124,7 @@ def held_projector(H, P, n_used, min_information) -> np.ndarray:
     points ``P``, eigenvalues divided by ``n_used``, the number of pairs or, for weighted pairs,
     the sum of their weights (as in ``quality.constraint_of_fit``). The identity when every
     direction is held."""
-    rg = max(float(np.sqrt(np.mean(np.sum((P - P.mean(axis=0)) ** 2, axis=1)))), 1e-6)
+    rg = max(radius_of_gyration(P), 1e-6)
     D = np.diag([1.0 / rg] * 3 + [1.0] * 3)
     w, U = np.linalg.eigh(D @ H @ D / max(n_used, 1))
     strong = U[:, w >= min_information]
