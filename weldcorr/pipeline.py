@@ -314,8 +314,7 @@ def run_alignment(
     if flt.mls.enabled and len(pts):
         with timer.stage("mls"):
             m = flt.mls
-            pts, _ = mls_smooth(pts, m.radius_m, m.order, m.max_neighbors, m.min_neighbors,
-                                workers=cfg.registration.num_threads)
+            pts, _ = mls_smooth(pts, m.radius_m, m.order, m.max_neighbors, m.min_neighbors)
     if flt.clusters.enabled and len(pts):
         with timer.stage("clusters"):
             c = flt.clusters

@@ -193,7 +193,8 @@ class RegistrationConfig(BaseModel):
         default=True, description="also start the coarse level with the centroids matched"
     )
     max_model_points: int = Field(default=3000, ge=100, description="subsample above this")
-    num_threads: int = Field(default=1, ge=1)
+    num_threads: int = Field(default=1, ge=1, description="threads of the small_gicp backend "
+                             "(Open3D's searches use every core)")
     global_init: GlobalInitConfig = Field(default_factory=GlobalInitConfig)
 
     @model_validator(mode="after")

@@ -11,7 +11,8 @@ cylinders to second order, so the surface is smoothed without a systematic offse
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
+
+from weldcorr.neighbours import NearestIndex
 
 # Relative ridge on the normal equations, for neighbourhoods that are nearly degenerate.
 _RIDGE = 1e-9
@@ -79,7 +80,6 @@ def mls_smooth(
     max_neighbors: int = 30,
     min_neighbors: int = 8,
     support: np.ndarray | None = None,
-    workers: int = 1,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Smoothed points and unit normals (N, 3, unoriented) for ``points`` (N, 3), metres.
 
@@ -96,7 +96,7 @@ def mls_smooth(
     if N == 0 or len(S) < 3:
         return P.copy(), np.full_like(P, np.nan)
     k = int(min(max_neighbors, len(S)))
-    dist, idx = cKDTree(S).query(P, k=k, distance_upper_bound=radius_m, workers=workers)
+    dist, idx = NearestIndex(S).query(P, k=k, distance_upper_bound=radius_m)
     dist, idx = dist.reshape(N, k), idx.reshape(N, k)
     found = np.isfinite(dist)
     padded = np.vstack([S, np.zeros((1, 3))])  # missing neighbours index len(S)

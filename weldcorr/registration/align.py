@@ -8,10 +8,10 @@ import time
 from collections.abc import Callable, Iterator
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from weldcorr.config.registration import GlobalInitConfig, RegistrationConfig
 from weldcorr.errors import InputError
+from weldcorr.neighbours import NearestIndex
 from weldcorr.registration.geometry import transform
 from weldcorr.registration.global_init import global_candidates, yaw_starts
 from weldcorr.registration.native import LocalFit, register_native
@@ -198,17 +198,15 @@ def _finish(fit: LocalFit, P, N, tree, cfg, method, used_global, timings,
                                   FitnessPeak.unknown(), Uncertainty.unknown())
     # A surface turned away (or seen too obliquely to return light) cannot count against the fit.
     seen = _counted(P, N, T, viewpoint, cfg.fitness_max_incidence_deg)
-    fitness, rmse, _, _ = fitness_rmse(P[seen], N[seen], tree, T, cfg.fitness_tolerance_m,
-                                       cfg.num_threads)
+    fitness, rmse, _, _ = fitness_rmse(P[seen], N[seen], tree, T, cfg.fitness_tolerance_m)
     # The constraint counts every matched model point that faces the camera, however obliquely.
     facing = _counted(P, N, T, viewpoint)
-    _, _, inliers, _ = fitness_rmse(P[facing], N[facing], tree, T, cfg.fitness_tolerance_m,
-                                    cfg.num_threads)
+    _, _, inliers, _ = fitness_rmse(P[facing], N[facing], tree, T, cfg.fitness_tolerance_m)
     constraint = constraint_of_fit(P[facing], N[facing], T, inliers, cfg.weak_constraint)
 
     def fitness_at(T_probe: np.ndarray) -> float:  # the same figure as above, at another pose
         counted = _counted(P, N, T_probe, viewpoint, cfg.fitness_max_incidence_deg)
-        return inlier_share(P[counted], tree, T_probe, cfg.fitness_tolerance_m, cfg.num_threads)
+        return inlier_share(P[counted], tree, T_probe, cfg.fitness_tolerance_m)
 
     peak = fitness_peak(fitness_at, T, fitness, constraint, transform(T, P[seen]),
                         cfg.peak_steps_m, cfg.peak_directions)
@@ -306,7 +304,7 @@ def align(
                                   cfg.backend, 0, False, {}, False, P.mean(axis=0),
                                   FitnessPeak.unknown())
     t0 = time.perf_counter()
-    tree = cKDTree(Q)
+    tree = NearestIndex(Q)
     surface = None
     if mesh is not None and (cfg.surface_refine or (cfg.ray_refine and viewpoint is not None)):
         surface = MeshSurface.of(mesh)

@@ -17,9 +17,9 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from weldcorr.config.registration import LevelConfig, RegistrationConfig
+from weldcorr.neighbours import NearestIndex
 from weldcorr.registration import kernels
 from weldcorr.registration.geometry import (
     cross_rows,
@@ -94,8 +94,7 @@ def _run_level(P, N, tree, Q, T, level: LevelConfig, cfg: RegistrationConfig, QN
     max_cos = max(0.0, float(np.cos(np.radians(cfg.fit_max_incidence_deg))))
     for it in range(1, level.max_iterations + 1):
         p = transform(T, P)
-        d, idx = tree.query(p, distance_upper_bound=level.max_correspondence_m,
-                            workers=cfg.num_threads)
+        d, idx = tree.query(p, distance_upper_bound=level.max_correspondence_m)
         ok = np.isfinite(d)
         n_now = N @ T[:3, :3].T if viewpoint is not None or QN is not None else None
         if viewpoint is not None:  # facing the camera, and not seen too obliquely
@@ -196,7 +195,7 @@ def register_native(
     for k, level in enumerate(cfg.schedule):
         P, N = voxel_downsample(P0, level.voxel_m, model_normals)
         Q, _ = voxel_downsample(Q0, level.voxel_m)
-        tree = cKDTree(Q, leafsize=32, balanced_tree=False)  # measured fastest for the queries
+        tree = NearestIndex(Q)
         if k == 0:
             runs = [_run_level(P, N, tree, Q, T_s, level, cfg, None, view)
                     for T_s in start_poses(P0, Q0, T, cfg)]

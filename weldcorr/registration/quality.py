@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
+from weldcorr.neighbours import NearestIndex
 from weldcorr.registration.geometry import radius_of_gyration, transform
 from weldcorr.registration.result import AXES, DIRECTIONS, Constraint
 
 
 def fitness_rmse(
-    model_pts: np.ndarray, model_normals: np.ndarray, tree: cKDTree, T: np.ndarray,
-    tolerance_m: float, workers: int = 1,
+    model_pts: np.ndarray, model_normals: np.ndarray, tree: NearestIndex, T: np.ndarray,
+    tolerance_m: float,
 ) -> tuple[float, float, np.ndarray, np.ndarray]:
     """Share of moved model points with a scene point within ``tolerance_m``, and the inliers'
     RMS point-to-plane distance (scene point from the model's tangent plane, metres).
@@ -19,7 +19,7 @@ def fitness_rmse(
     Also returns the inlier mask and the nearest scene index of each model point.
     """
     p = transform(T, model_pts)
-    d, idx = tree.query(p, distance_upper_bound=tolerance_m, workers=workers)
+    d, idx = tree.query(p, distance_upper_bound=tolerance_m)
     inl = np.isfinite(d)
     n = int(np.count_nonzero(inl))
     fitness = n / len(model_pts) if len(model_pts) else 0.0
@@ -31,13 +31,13 @@ def fitness_rmse(
     return float(fitness), rmse, inl, idx
 
 
-def inlier_share(model_pts: np.ndarray, tree: cKDTree, T: np.ndarray, tolerance_m: float,
-                 workers: int = 1) -> float:
+def inlier_share(model_pts: np.ndarray, tree: NearestIndex, T: np.ndarray,
+                 tolerance_m: float) -> float:
     """The fitness of ``fitness_rmse`` alone (share of moved model points with a scene point
     within ``tolerance_m``), without the RMSE: for probes of many poses."""
     if not len(model_pts):
         return 0.0
-    d, _ = tree.query(transform(T, model_pts), distance_upper_bound=tolerance_m, workers=workers)
+    d, _ = tree.query(transform(T, model_pts), distance_upper_bound=tolerance_m)
     return float(np.count_nonzero(np.isfinite(d)) / len(model_pts))
 
 

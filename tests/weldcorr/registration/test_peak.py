@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-from scipy.spatial import cKDTree
 
 from tests.weldcorr.registration.synthetic import scene_of, visible
 from weldcorr.config.registration import RegistrationConfig
+from weldcorr.neighbours import NearestIndex
 from weldcorr.registration import align
 from weldcorr.registration.geometry import translation
 from weldcorr.registration.peak import fitness_peak, moved_along, rms_motion
@@ -26,7 +26,7 @@ def bar():
     mesh.apply_translation((0.0, 0.0, 0.01))
     P, N = visible(mesh, 12000, seed=3)
     Q = scene_of(mesh, np.eye(4), seed=4, noise_m=0.0003)
-    return P, N, cKDTree(Q)
+    return P, N, NearestIndex(Q)
 
 
 def _probe(P, N, tree, T, steps=(0.004, 0.008), directions=2) -> tuple[FitnessPeak, Constraint]:

@@ -1,0 +1,50 @@
+"""NearestIndex answers as scipy's cKDTree does: the same neighbours, distances and misses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from weldcorr.neighbours import NearestIndex
+
+
+@pytest.fixture
+def clouds():
+    rng = np.random.default_rng(7)
+    data = rng.uniform(0.0, 0.1, (2000, 3))
+    queries = rng.uniform(-0.02, 0.12, (500, 3))  # some far outside the data
+    return data, queries
+
+
+@pytest.mark.parametrize("k", [1, 4, 30])
+@pytest.mark.parametrize("bound", [np.inf, 0.006])
+def test_same_answers_as_ckdtree(clouds, k, bound):
+    data, queries = clouds
+    d_ref, i_ref = cKDTree(data).query(queries, k=k, distance_upper_bound=bound)
+    d, i = NearestIndex(data).query(queries, k=k, distance_upper_bound=bound)
+    assert d.shape == d_ref.shape and i.shape == i_ref.shape
+    np.testing.assert_array_equal(i, i_ref)
+    np.testing.assert_allclose(d, d_ref, rtol=0, atol=1e-15)
+    if np.isfinite(bound):  # the bound left some out: they read inf and len(data)
+        missing = ~np.isfinite(d)
+        assert missing.any() and (i[missing] == len(data)).all()
+
+
+def test_fewer_points_than_k_pads_like_ckdtree(clouds):
+    data, queries = clouds
+    d_ref, i_ref = cKDTree(data[:3]).query(queries, k=5)
+    d, i = NearestIndex(data[:3]).query(queries, k=5)
+    np.testing.assert_array_equal(i, i_ref)
+    np.testing.assert_array_equal(np.isfinite(d), np.isfinite(d_ref))
+    assert (i[:, 3:] == 3).all() and not np.isfinite(d[:, 3:]).any()
+
+
+def test_empty_sets(clouds):
+    data, queries = clouds
+    d, i = NearestIndex(np.zeros((0, 3))).query(queries[:4])
+    assert not np.isfinite(d).any() and (i == 0).all()
+    d, i = NearestIndex(data).query(np.zeros((0, 3)), k=3)
+    assert d.shape == (0, 3) and i.shape == (0, 3)
+    with pytest.raises(ValueError, match="k must be at least 1"):
+        NearestIndex(data).query(queries, k=0)
