@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from weldcorr.registration.geometry import skew
+
 
 @dataclass(frozen=True)
 class Uncertainty:
@@ -68,13 +70,6 @@ class Uncertainty:
                 "vertex_max_mm": num(self.vertex_max_mm)}
 
 
-def _skew(a: np.ndarray) -> np.ndarray:
-    """(N, 3) vectors -> (N, 3, 3) cross-product matrices."""
-    z = np.zeros(len(a))
-    return np.stack([np.stack([z, -a[:, 2], a[:, 1]], 1), np.stack([a[:, 2], z, -a[:, 0]], 1),
-                     np.stack([-a[:, 1], a[:, 0], z], 1)], 1)
-
-
 def from_information(H: np.ndarray, centre_m: np.ndarray, points_m: np.ndarray) -> Uncertainty:
     """The uncertainty of a pose from its 6x6 information matrix ``H`` (twist about
     ``centre_m``: rotation rad, then translation m; base frame), mapped onto ``points_m``
@@ -99,7 +94,7 @@ def from_covariance(C: np.ndarray, centre_m: np.ndarray, points_m: np.ndarray) -
         inf = math.inf
         return Uncertainty(inf, inf, inf, C, centre)
     # displacement of point p under the twist (omega, v): omega x (p - c) + v
-    Jp = np.concatenate([-_skew(P - centre), np.broadcast_to(np.eye(3), (len(P), 3, 3))], 2)
+    Jp = np.concatenate([-skew(P - centre), np.broadcast_to(np.eye(3), (len(P), 3, 3))], 2)
     var = np.einsum("nij,jk,nik->n", Jp, C, Jp)  # trace of each point's 3x3 covariance
     sd = np.sqrt(np.maximum(var, 0.0)) * 1e3
     rot = math.degrees(math.sqrt(max(float(np.linalg.eigvalsh(C[:3, :3])[-1]), 0.0)))
