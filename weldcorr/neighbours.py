@@ -4,8 +4,8 @@
 ``scipy.spatial.cKDTree.query`` does (the same neighbours and distances; inf and index
 ``len(points)`` where none lies within the bound), but Open3D spreads the queries over the
 machine's cores. On the 2-core cell PC that halves the time of the ICP's queries (3000 model
-points against 7000 scene points: 1.1 ms instead of 2.6 ms), which are the larger part of an
-alignment. Units are whatever the points are in (metres everywhere in ``weldcorr``).
+points against 7000 scene points: 1.1 ms instead of 2.6 ms), about a fifth of an alignment's
+time. Units are whatever the points are in (metres everywhere in ``weldcorr``).
 """
 
 from __future__ import annotations
