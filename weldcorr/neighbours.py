@@ -19,6 +19,8 @@ class NearestIndex:
 
     def __init__(self, points: np.ndarray) -> None:
         self.data = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        if not np.isfinite(self.data).all():
+            raise ValueError("NearestIndex: the points must be finite (drop NaN/inf first)")
         self._nns = None
         if len(self.data):
             self._nns = o3d.core.nns.NearestNeighborSearch(o3d.core.Tensor(self.data))
@@ -33,7 +35,8 @@ class NearestIndex:
         """Distances and indices of the ``k`` nearest points to each of ``points`` (M, 3),
         nearest first: shapes (M,) for ``k == 1``, else (M, k). Neighbours at
         ``distance_upper_bound`` or farther, and those missing when the set holds fewer than
-        ``k`` points, read distance inf and index ``len(self)``.
+        ``k`` points, read distance inf and index ``len(self)``; so do all k of a query point
+        that is not finite.
         """
         if k < 1:
             raise ValueError(f"NearestIndex.query: k must be at least 1, got {k}")
@@ -41,10 +44,13 @@ class NearestIndex:
         m, n, have = len(q), len(self.data), min(k, len(self.data))
         d = np.full((m, k), np.inf)
         idx = np.full((m, k), n, dtype=np.intp)
-        if m and have:
-            found, d2 = self._nns.knn_search(o3d.core.Tensor(q), have)
-            d[:, :have] = np.sqrt(d2.numpy().reshape(m, have))
-            idx[:, :have] = found.numpy().reshape(m, have)
+        ok = np.isfinite(q).all(axis=1)
+        if have and ok.any():
+            rows = slice(None) if ok.all() else ok
+            qs = np.ascontiguousarray(q[rows])
+            found, d2 = self._nns.knn_search(o3d.core.Tensor(qs), have)
+            d[rows, :have] = np.sqrt(d2.numpy().reshape(len(qs), have))
+            idx[rows, :have] = found.numpy().reshape(len(qs), have)
             far = ~(d < distance_upper_bound)
             d[far], idx[far] = np.inf, n
         if k == 1:

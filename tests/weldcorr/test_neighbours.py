@@ -48,3 +48,18 @@ def test_empty_sets(clouds):
     assert d.shape == (0, 3) and i.shape == (0, 3)
     with pytest.raises(ValueError, match="k must be at least 1"):
         NearestIndex(data).query(queries, k=0)
+
+
+def test_non_finite_queries_have_no_neighbour_and_non_finite_data_is_refused(clouds):
+    data, queries = clouds
+    q = queries[:5].copy()
+    q[1, 0], q[3, 2] = np.nan, np.inf
+    d, i = NearestIndex(data).query(q, k=2)
+    d_ref, i_ref = cKDTree(data).query(queries[[0, 2, 4]], k=2)
+    np.testing.assert_array_equal(i[[0, 2, 4]], i_ref)
+    np.testing.assert_allclose(d[[0, 2, 4]], d_ref, rtol=0, atol=1e-15)
+    assert not np.isfinite(d[[1, 3]]).any() and (i[[1, 3]] == len(data)).all()
+    bad = data.copy()
+    bad[7, 1] = np.nan
+    with pytest.raises(ValueError, match="must be finite"):
+        NearestIndex(bad)
