@@ -207,6 +207,23 @@ def _in_base(frame: np.ndarray, box, T_bc: np.ndarray | None,
     return out, idx
 
 
+def _bottom(part: PartModel, normal) -> np.ndarray:
+    """Where the part's nominal placement meets its table, whose normal (base frame) is
+    ``normal``: the centre of its bounding box moved down to its lowest vertex. Metres."""
+    u = np.asarray(normal, dtype=np.float64) / np.linalg.norm(normal)
+    lo, hi = part.bounds()
+    centre = (lo + hi) / 2
+    return centre + u * float(np.min((part.vertices - centre) @ u))
+
+
+def _up(plane, normal) -> np.ndarray:
+    """The table's normal (base frame, unit) the global search turns the part about: the
+    support plane's where one was found, else the configured one, else base z."""
+    if plane is not None:
+        return np.asarray(plane.normal, dtype=np.float64)
+    return np.asarray((0.0, 0.0, 1.0) if normal is None else normal, dtype=np.float64)
+
+
 def _rejected(reason, timer, scene, model_pts, config) -> AlignmentResult:
     timer.ms["total"] = (time.perf_counter() - timer.start) * 1e3
     log.warning("alignment rejected before registration: %s", reason)
@@ -275,10 +292,9 @@ def run_alignment(
     if flt.plane.enabled and len(pts):  # the table under the part
         with timer.stage("plane"):
             pc = flt.plane
-            bottom = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
             plane = find_support_plane(
                 pts, pc.distance_m, pc.iterations, pc.normal, pc.max_tilt_deg,
-                reference_point=bottom if pc.normal is not None else None,
+                reference_point=None if pc.normal is None else _bottom(part, pc.normal),
                 max_offset_m=pc.max_offset_m, part_point=(lo + hi) / 2, attempts=pc.attempts,
                 seed=pc.seed)
             above = plane_mask(pts, plane, pc.distance_m)
@@ -341,7 +357,7 @@ def run_alignment(
         reg = align(model_pts, model_nrm, pts, cfg.registration, accept=accept,
                     viewpoint=viewpoint, resample=resample, mesh=part.mesh,
                     measured_pts=measured, measured_neighbours=neighbours,
-                    measured_returns=returns)
+                    measured_returns=returns, up=_up(plane, flt.plane.normal))
     with timer.stage("gates"):
         fs = free_space(reg.T)
         verdict = gates.evaluate(reg, cfg.gates, fs.share)

@@ -9,11 +9,12 @@ Registration and gates sections are owned by their modules (``weldcorr.config.re
 from __future__ import annotations
 
 import json
+import math
 import tomllib
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from weldcorr.config.gates import GatesConfig
 from weldcorr.config.registration import RegistrationConfig
@@ -96,7 +97,9 @@ class PlaneConfig(BaseModel):
     )
     iterations: int = Field(default=200, ge=10)
     normal: tuple[float, float, float] | None = Field(
-        default=(0.0, 0.0, 1.0), description="expected support normal in base (None: any)"
+        default=(0.0, 0.0, 1.0),
+        description="expected support normal in base (None: any); the global search turns the "
+        "part about the support's normal as found (this one where none is found)",
     )
     max_tilt_deg: float = Field(default=20.0, gt=0.0, le=90.0)
     max_offset_m: float = Field(
@@ -104,6 +107,13 @@ class PlaneConfig(BaseModel):
     )
     attempts: int = Field(default=3, ge=1, le=10)
     seed: int = 0
+
+    @field_validator("normal")
+    @classmethod
+    def _direction(cls, v: tuple[float, float, float] | None):
+        if v is not None and not (all(math.isfinite(x) for x in v) and math.hypot(*v) > 1e-9):
+            raise ValueError(f"must be a finite, non-zero direction, got {list(v)}")
+        return v
 
 
 class VoxelConfig(BaseModel):

@@ -228,8 +228,8 @@ def _better(a: RegistrationResult, b: RegistrationResult, accept: Accept | None)
     return np.nan_to_num(a.rmse_m, nan=np.inf) < np.nan_to_num(b.rmse_m, nan=np.inf)
 
 
-def _global_starts(P, N, Q, gi: GlobalInitConfig, viewpoint,
-                   spent_ms: list[float]) -> Iterator[tuple[str, np.ndarray]]:
+def _global_starts(P, N, Q, gi: GlobalInitConfig, viewpoint, spent_ms: list[float],
+                   up: np.ndarray) -> Iterator[tuple[str, np.ndarray]]:
     """The global search's starts for the local ICP, best bets first, each search run only
     when the starts before it did not do: ("planar" | "ransac" | "yaw", 4x4 correction). Each
     search's time goes onto ``spent_ms``."""
@@ -237,9 +237,9 @@ def _global_starts(P, N, Q, gi: GlobalInitConfig, viewpoint,
     if gi.planar_search:  # the part slid and turned on its table
         searches.append(("planar", lambda: planar_starts(
             P, Q, gi.planar_starts, gi.planar_yaw_range_deg, gi.planar_yaw_step_deg,
-            gi.planar_cell_m)))
+            gi.planar_cell_m, up)))
     searches.append(("ransac", lambda: global_candidates(P, N, Q, gi, viewpoint)))
-    searches.append(("yaw", lambda: yaw_starts(P.mean(axis=0), gi.yaw_starts_deg)))
+    searches.append(("yaw", lambda: yaw_starts(P.mean(axis=0), gi.yaw_starts_deg, up)))
     for source, search in searches:
         t0 = time.perf_counter()
         starts = search()
@@ -264,6 +264,7 @@ def align(
     measured_pts: np.ndarray | None = None,
     measured_neighbours: np.ndarray | None = None,
     measured_returns: np.ndarray | None = None,
+    up: np.ndarray | None = None,
 ) -> RegistrationResult:
     """Find the correction C (4x4, base frame, metres; measured = C . nominal) of a part.
 
@@ -287,13 +288,19 @@ def align(
     ``measured_neighbours`` ((K, k, 3) base frame, NaN = none: what the camera saw beside each,
     ``weldcorr.frames.nearest_neighbours``), so that points beside a depth step stay out of it,
     and ``measured_returns`` ((K,), at least 1: how many frames each averages; it weighs them).
-    Raises ``InputError`` for malformed input.
+    ``up`` (base frame; default base z) is the normal of the table the part lies on: the global
+    search's planar and yaw starts turn the part about it. Raises ``InputError`` for malformed
+    input.
     """
     cfg = config or RegistrationConfig()
     T0 = np.eye(4) if T_init is None else np.asarray(T_init, dtype=float)
     if T0.shape != (4, 4) or not np.isfinite(T0).all():
         raise InputError("T_init must be a finite 4x4 matrix")
     P, N, Q = _validated(model_pts, model_normals, scene_pts)
+    vertical = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, dtype=float)
+    if vertical.shape != (3,) or not np.isfinite(vertical).all() or np.linalg.norm(vertical) < 1e-9:
+        raise InputError(f"up must be a finite, non-zero 3-vector, got {np.ravel(up).tolist()}")
+    vertical = vertical / np.linalg.norm(vertical)
     if len(P) > cfg.max_model_points:
         pick = np.random.default_rng(0).choice(len(P), cfg.max_model_points, replace=False)
         P, N = P[pick], N[pick]
@@ -342,7 +349,8 @@ def align(
     rough_uncertainty = Uncertainty.unknown() if _rays_due(surface, cfg, viewpoint) else None
     log.info("local result fitness %.3f; global search (mode %s)", best.fitness, mode)
     spent_ms: list[float] = []  # by the searches so far
-    for source, T_g in _global_starts(P, N, Q, cfg.global_init, viewpoint, spent_ms):
+    for source, T_g in _global_starts(P, N, Q, cfg.global_init, viewpoint, spent_ms,
+                                     vertical):
         t4 = time.perf_counter()
         fit = _local(P, N, Q, cfg, T_g, viewpoint)
         rough = _finish(fit, P, N, tree, cfg, f"{source}+{cfg.backend}", True, {}, viewpoint,

@@ -40,6 +40,17 @@ def rotation_from_vector(omega: np.ndarray) -> np.ndarray:
     return np.eye(3) + np.sin(theta) * k + (1.0 - np.cos(theta)) * (k @ k)
 
 
+def rotation_onto_z(up) -> np.ndarray:
+    """The smallest rotation (3x3) that turns the direction ``up`` onto +z; identity for +z."""
+    u = np.asarray(up, dtype=np.float64)
+    u = u / np.linalg.norm(u)
+    axis = np.array([u[1], -u[0], 0.0])  # u x z
+    s, c = float(np.linalg.norm(axis)), float(u[2])
+    if s < 1e-12:
+        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])  # half a turn about x
+    return rotation_from_vector(axis / s * np.arctan2(s, c))
+
+
 def twist_to_matrix(delta: np.ndarray) -> np.ndarray:
     """A left increment (omega, v) -> 4x4 [R(omega), v]; exact to first order."""
     T = np.eye(4)

@@ -9,7 +9,9 @@ yaw of the model (about the vertical through its centroid, in ``yaw_step_deg`` s
 ±``yaw_range_deg``), the number of its occupied cells that land on scene cells, for every shift
 of whole cells, is one cross-correlation of the grid's horizontal layers (FFT; the scene's
 transforms are computed once). The best shifts and yaws, a few centimetres or degrees apart, are
-the starts the local ICP refines. Base frame, metres, the vertical is base z.
+the starts the local ICP refines. Base frame, metres; the vertical is the table's normal
+(``up``, base z by default): for another one both clouds are turned so that it becomes z, and
+the starts are turned back.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import logging
 import numpy as np
 from scipy import ndimage
 
-from weldcorr.registration.geometry import rotation_from_vector
+from weldcorr.registration.geometry import rotation_from_vector, rotation_onto_z
 
 log = logging.getLogger(__name__)
 
@@ -44,14 +46,27 @@ def _yaw(angle_rad: float) -> np.ndarray:
 
 def planar_starts(model_pts: np.ndarray, scene_pts: np.ndarray, count: int = 4,
                   yaw_range_deg: float = 45.0, yaw_step_deg: float = 5.0,
-                  cell_m: float = 0.01) -> list[np.ndarray]:
+                  cell_m: float = 0.01, up=(0.0, 0.0, 1.0)) -> list[np.ndarray]:
     """Up to ``count`` corrections (4x4, base frame) that turn the model (points at the nominal
-    placement, metres) about the vertical through its centroid and slide it in x, y, best first
-    by the number of model cells they put on scene cells. Empty for an empty cloud."""
+    placement, metres) about the vertical ``up`` (the table's normal, base frame) through its
+    centroid and slide it along the table, best first by the number of model cells they put on
+    scene cells. Empty for an empty cloud."""
     P = np.asarray(model_pts, dtype=np.float64)
     Q = np.asarray(scene_pts, dtype=np.float64)
     if len(P) == 0 or len(Q) == 0 or count < 1:
         return []
+    R = rotation_onto_z(up)
+    if np.array_equal(R, np.eye(3)):
+        return _starts_z(P, Q, count, yaw_range_deg, yaw_step_deg, cell_m)
+    turn = np.eye(4)
+    turn[:3, :3] = R
+    return [turn.T @ T @ turn
+            for T in _starts_z(P @ R.T, Q @ R.T, count, yaw_range_deg, yaw_step_deg, cell_m)]
+
+
+def _starts_z(P: np.ndarray, Q: np.ndarray, count: int, yaw_range_deg: float,
+              yaw_step_deg: float, cell_m: float) -> list[np.ndarray]:
+    """``planar_starts`` for a table whose normal is z."""
     centre = P.mean(axis=0)
     reach = float(np.max(np.linalg.norm(P[:, :2] - centre[:2], axis=1))) + 2 * cell_m
     # one grid for both: the scene's box, in z also the model's (its height does not change)

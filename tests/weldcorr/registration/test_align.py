@@ -87,3 +87,10 @@ def test_bad_initial_pose_raises_input_error(part):
     _, pts, normals = part
     with pytest.raises(InputError, match="T_init"):
         align(pts, normals, pts, LOCAL, T_init=np.full((4, 4), np.nan))
+
+
+@pytest.mark.parametrize("up", [(0.0, 0.0, 0.0), (np.nan, 0.0, 1.0), (0.0, 1.0)])
+def test_a_bad_table_normal_raises_input_error(part, up):
+    _, pts, normals = part
+    with pytest.raises(InputError, match="up must be"):
+        align(pts, normals, pts, LOCAL, up=np.array(up))

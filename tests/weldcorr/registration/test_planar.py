@@ -10,6 +10,7 @@ import numpy as np
 from tests.weldcorr.registration.synthetic import scene_of, vertex_errors, yaw_about
 from weldcorr.config.registration import RegistrationConfig
 from weldcorr.registration import align
+from weldcorr.registration.geometry import rotation_from_vector, rotation_onto_z
 from weldcorr.registration.planar import planar_starts
 
 
@@ -55,6 +56,35 @@ def test_starts_are_distinct_and_as_many_as_asked(part):
             assert abs(_yaw_deg(a @ np.linalg.inv(b))) > 10.0 - 1e-6 or apart > 0.03 - 1e-6
     two = planar_starts(pts, scene, count=2)
     assert len(two) == 2 and all(np.allclose(x, y) for x, y in zip(two, starts[:2], strict=True))
+
+
+def test_a_tilted_table_is_searched_about_its_own_normal(part):
+    """The same part, scene and clutter turned as a whole (a fixture tilted 30 degrees, a robot
+    on a wall, on the ceiling): the starts, searched about the table's normal, put the part
+    where it is; turned about the normal's own axis only, they are the level case's, turned."""
+    mesh, pts, _ = part
+    C = yaw_about(math.radians(35.0), pts.mean(axis=0), (0.14, -0.11, 0.0))
+    scene = np.vstack([scene_of(mesh, C, 61, n=20000), _clutter(7)])
+    level = planar_starts(pts, scene)
+    for axis, angle in (((1, 0, 0), 30.0), ((1, 0, 0), 90.0), ((0.6, 0.8, 0), 120.0),
+                        ((0.6, 0.8, 0), 180.0)):
+        W = np.eye(4)
+        W[:3, :3] = rotation_from_vector(np.radians(angle) * np.asarray(axis, dtype=float))
+        up = W[:3, 2]
+        turned = planar_starts(pts @ W[:3, :3].T, scene @ W[:3, :3].T, up=up)
+        assert len(turned) == len(level)
+        if np.allclose(rotation_onto_z(up) @ W[:3, :3], np.eye(3)):  # the same grid: the same
+            for a, b in zip(turned, level, strict=True):  # b in the turned world is W b W^-1
+                np.testing.assert_allclose(a, W @ b @ W.T, atol=1e-9)
+        # else the grid is turned about the normal: other cells, other peaks, the same part
+        err = vertex_errors(mesh.vertices @ W[:3, :3].T, W @ C @ W.T, turned[0])
+        assert err.mean() < 0.015, (axis, angle, err.mean())
+        if abs(up[2]) > 0.99:  # a robot on the ceiling: base z is the table's axis too
+            continue
+        # searched about base z instead, the best start is far off
+        wrong = planar_starts(pts @ W[:3, :3].T, scene @ W[:3, :3].T)
+        assert not wrong or vertex_errors(mesh.vertices @ W[:3, :3].T, W @ C @ W.T,
+                                          wrong[0]).mean() > 0.03, (axis, angle)
 
 
 def test_nothing_to_search_gives_no_start(part):
