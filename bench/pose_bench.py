@@ -309,7 +309,7 @@ def run_real(quick: bool) -> list[dict]:
     )
     for name, (P, N) in models.items():
         poses = []
-        for seed in range(2 if quick else 4):
+        for seed in range(2 if quick else 8):
             cfg = gcfg.model_copy(update={"global_init": gcfg.global_init.model_copy(
                 update={"seed": 100 * seed})})
             t0 = time.perf_counter()

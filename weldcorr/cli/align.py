@@ -11,6 +11,7 @@ gates, 2 bad input (one line on stderr). With ``--json`` stdout holds exactly on
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -99,6 +100,22 @@ class _Progress:
 
 def run(args: argparse.Namespace) -> int:
     """Run the alignment; returns 0 accepted, 3 rejected (InputError -> 2 in ``cli.main``)."""
+    # libraries print to stdout (Open3D's warnings, such as RANSAC's fall-back from too few
+    # mutual matches): it goes to stderr, so that stdout holds only what this command writes
+    with contextlib.redirect_stdout(sys.stderr):
+        result, n_frames, preview = _align(args)
+    if args.json:
+        sys.stdout.write(json.dumps(result.to_json(), allow_nan=False) + "\n")
+    else:
+        total = result.timings_ms.get("total", float("nan"))
+        lines = [*result.summary_lines(), f"{n_frames} frame(s), {total:.0f} ms"
+                 + (f", preview {preview}" if preview else "")]
+        sys.stdout.write("\n".join(lines) + "\n")
+    return 0 if result.accepted else 3
+
+
+def _align(args: argparse.Namespace):
+    """Read the inputs, align and write the preview: (result, frame count, preview path)."""
     from weldcorr.calibration import load_calibration
     from weldcorr.config.pipeline import load_pipeline_config
     from weldcorr.frames import read_frame
@@ -123,11 +140,4 @@ def run(args: argparse.Namespace) -> int:
             preview.write_bytes(result.preview_png())
         except OSError as exc:
             raise InputError(f"--preview: cannot write {preview}: {exc}") from None
-    if args.json:
-        sys.stdout.write(json.dumps(result.to_json(), allow_nan=False) + "\n")
-    else:
-        total = result.timings_ms.get("total", float("nan"))
-        lines = [*result.summary_lines(), f"{len(frames)} frame(s), {total:.0f} ms"
-                 + (f", preview {preview}" if preview else "")]
-        sys.stdout.write("\n".join(lines) + "\n")
-    return 0 if result.accepted else 3
+    return result, len(frames), preview

@@ -53,7 +53,11 @@ class GlobalInitConfig(BaseModel):
     edge_length_ratio: float = Field(default=0.9, gt=0.0, lt=1.0)
     ransac_iterations: int = Field(default=100_000, ge=100)
     ransac_confidence: float = Field(default=0.999, gt=0.0, lt=1.0)
-    mutual_filter: bool = False
+    mutual_filter: bool = Field(
+        default=True,
+        description="keep only FPFH matches that are each other's nearest in both clouds (in "
+        "clutter, without it RANSAC missed the rs1 parasaurolophus from 5 of 8 seeds)",
+    )
     seed: int = 0
     attempts: int = Field(default=3, ge=1, le=20, description="RANSAC restarts (new seeds)")
     polish_min_fitness: float = Field(
@@ -64,8 +68,8 @@ class GlobalInitConfig(BaseModel):
     planar_search: bool = Field(
         default=True,
         description="before RANSAC, search every turn (within planar_yaw_range_deg) and slide "
-        "of the part on its table (base z up; weldcorr/registration/planar.py); off for "
-        "scenes with no known up, such as hand-held scans",
+        "of the part on its table (about the table's normal; weldcorr/registration/planar.py); "
+        "off for scenes with no known up, such as hand-held scans",
     )
     planar_starts: int = Field(default=4, ge=1, le=20,
                                description="best planar poses the local ICP refines")
@@ -78,7 +82,7 @@ class GlobalInitConfig(BaseModel):
     yaw_starts_deg: tuple[float, ...] = Field(
         default=(-40.0, -20.0, 20.0, 40.0),
         description="after the RANSAC candidates, local ICP starts turned about the vertical "
-        "(base z) through the model's centroid by these angles (empty: none)",
+        "(the table's normal) through the model's centroid by these angles (empty: none)",
     )
 
 

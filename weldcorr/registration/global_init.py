@@ -67,13 +67,16 @@ def global_candidates(
     found = []
     for attempt in range(cfg.attempts):
         o3d.utility.random.seed(cfg.seed + attempt)
-        res = reg.registration_ransac_based_on_feature_matching(
-            source, target, f_source, f_target, cfg.mutual_filter, cfg.max_correspondence_m,
-            reg.TransformationEstimationPointToPoint(False), 3,
-            [reg.CorrespondenceCheckerBasedOnEdgeLength(cfg.edge_length_ratio),
-             reg.CorrespondenceCheckerBasedOnDistance(cfg.max_correspondence_m)],
-            reg.RANSACConvergenceCriteria(cfg.ransac_iterations, cfg.ransac_confidence),
-        )
+        # Open3D warns (on stdout) when fewer than a few matches are mutual and it falls back to
+        # all of them; that is expected where the part is missing, and the fitness says the rest
+        with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+            res = reg.registration_ransac_based_on_feature_matching(
+                source, target, f_source, f_target, cfg.mutual_filter, cfg.max_correspondence_m,
+                reg.TransformationEstimationPointToPoint(False), 3,
+                [reg.CorrespondenceCheckerBasedOnEdgeLength(cfg.edge_length_ratio),
+                 reg.CorrespondenceCheckerBasedOnDistance(cfg.max_correspondence_m)],
+                reg.RANSACConvergenceCriteria(cfg.ransac_iterations, cfg.ransac_confidence),
+            )
         log.debug("RANSAC attempt %d: fitness %.3f rmse %.4f", attempt, res.fitness,
                   res.inlier_rmse)
         found.append((res.fitness, np.asarray(res.transformation).copy()))

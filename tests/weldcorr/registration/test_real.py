@@ -1,4 +1,5 @@
-"""Smoke runs on real clouds (../shared/data/real): the bun0/bun4 anchor and the milk carton."""
+"""Smoke runs on real clouds (../shared/data/real): the bun0/bun4 anchor, the milk carton, and
+the parasaurolophus in the cluttered rs1 scan."""
 
 from __future__ import annotations
 
@@ -75,3 +76,28 @@ def test_milk_nan_points_do_not_fake_a_perfect_fit(real_data, backend):
     result = align(M, MN, np.vstack([far, S[~np.isfinite(S).all(axis=1)][:1000]]),
                    RegistrationConfig(backend=backend, global_init={"mode": "never"}))
     assert result.fitness < 0.2
+
+
+def test_parasaurolophus_is_found_in_rs1_from_a_seed_that_once_missed(real_data):
+    """The global search from RANSAC seed 300, which without the mutual filter of FPFH matches
+    ended 459 mm off at fitness 0.20 (as did seeds 500-800), ends where seed 0 does."""
+    import open3d as o3d
+
+    scene = np.asarray(_cloud(real_data / "pcl_alignment_prerejective" / "rs1.pcd").points)
+    scene, _ = voxel_downsample(scene, 0.002)
+    mesh = o3d.io.read_triangle_mesh(str(real_data / "opencv_surface_matching"
+                                         / "parasaurolophus_6700.ply"))
+    mesh.scale(0.001, center=np.zeros(3))  # millimetres
+    mesh.compute_vertex_normals()
+    P, N = np.asarray(mesh.vertices), np.asarray(mesh.vertex_normals)
+    poses = []
+    for seed in (0, 300):
+        cfg = RegistrationConfig(global_init={
+            "mode": "always", "voxel_m": 0.004, "fpfh_radius_m": 0.02, "normal_radius_m": 0.008,
+            "max_correspondence_m": 0.006, "yaw_starts_deg": [], "planar_search": False,
+            "seed": seed})
+        result = align(P, N, scene, cfg, viewpoint=np.zeros(3))
+        assert result.fitness > 0.6 and result.rmse_m < 0.6e-3, (seed, result.fitness)
+        poses.append(result.T)
+    moved = [P @ T[:3, :3].T + T[:3, 3] for T in poses]
+    assert np.linalg.norm(moved[0] - moved[1], axis=1).max() < 1e-3
