@@ -64,6 +64,7 @@ class AlignmentResult:
     used_global: bool = False
     peak: FitnessPeak = field(default_factory=FitnessPeak.not_checked)  # probes of the fit
     uncertainty: Uncertainty = field(default_factory=Uncertainty.not_checked)  # 1 sigma
+    table_normal: np.ndarray | None = field(default=None, repr=False)  # base frame, unit
 
     def to_json(self) -> dict:
         """The ``weldcorr align --json`` object; non-finite figures are written as null."""
@@ -125,7 +126,8 @@ class AlignmentResult:
         from weldcorr.preview import render_preview
 
         return render_preview(self.scene_points, self.model_points,
-                              self.corrected_model_points(), self.summary_lines(), path)
+                              self.corrected_model_points(), self.summary_lines(), path,
+                              up=self.table_normal)
 
 
 class _Timer:
@@ -348,6 +350,7 @@ def run_alignment(
     def accept(result) -> bool:
         return gates.evaluate(result, cfg.gates, free_space(result.T).share).accepted
 
+    up = _up(plane, flt.plane.normal)
     with timer.stage("registration"):
         viewpoint = None if T_bc is None else T_bc[:3, 3]
         resample = None
@@ -357,7 +360,7 @@ def run_alignment(
         reg = align(model_pts, model_nrm, pts, cfg.registration, accept=accept,
                     viewpoint=viewpoint, resample=resample, mesh=part.mesh,
                     measured_pts=measured, measured_neighbours=neighbours,
-                    measured_returns=returns, up=_up(plane, flt.plane.normal))
+                    measured_returns=returns, up=up)
     with timer.stage("gates"):
         fs = free_space(reg.T)
         verdict = gates.evaluate(reg, cfg.gates, fs.share)
@@ -382,6 +385,7 @@ def run_alignment(
         used_global=bool(reg.used_global),
         peak=reg.peak,
         uncertainty=reg.uncertainty,
+        table_normal=up,
     )
     log.info("alignment %s: kuka=%s fitness=%.3f rmse=%.2f mm method=%s reasons=%s",
              "accepted" if result.accepted else "rejected",

@@ -20,8 +20,13 @@ MAX_SCENE_POINTS = 40000
 MAX_MODEL_POINTS = 10000
 #: Margin around the model's extent shown in each view (metres).
 VIEW_MARGIN_M = 0.05
-#: Scene points below this height (base z, metres) are drawn light: the table.
+#: Scene points below this height (base z, or above the nominal part's bottom along a table
+#: normal given as ``up``; metres) are drawn light: the table.
 TABLE_BAND_M = 0.004
+
+#: A table normal closer to base z than one degree is drawn as base z (a measured support plane
+#: is never exactly level).
+LEVEL_COS = float(np.cos(np.radians(1.0)))
 
 _SCENE_RGB = np.array([0.1, 0.1, 0.1])
 _TABLE_RGB = np.array([0.8, 0.8, 0.8])
@@ -86,18 +91,28 @@ def _scale_bar_mm(px_per_mm: float, panel_w: int) -> float:
 
 def render_preview(scene_pts: np.ndarray, model_nominal_pts: np.ndarray,
                    model_corrected_pts: np.ndarray, lines: Sequence[str],
-                   path: str | Path | None = None) -> bytes:
+                   path: str | Path | None = None, up=None) -> bytes:
     """PNG bytes: top and side views of the scene with the model before and after correction.
 
     Points (N, 3) in the base frame, metres (NaN rows dropped, large clouds subsampled);
-    ``lines`` are printed under the views. Written to ``path`` too when given.
+    ``lines`` are printed under the views. Written to ``path`` too when given. ``up`` (base
+    frame; default base z) is the table's normal: the top view looks down it, and for a direction
+    more than a degree from z the views are of the base frame turned so that it becomes z.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    from weldcorr.registration.geometry import rotation_onto_z
+
     nominal = _clean(model_nominal_pts, "model_nominal_pts", MAX_MODEL_POINTS, 1)
     corrected = _clean(model_corrected_pts, "model_corrected_pts", MAX_MODEL_POINTS, 2)
     scene = _clean(scene_pts, "scene_pts", 10**9, 0)
+    R = np.eye(3) if up is None else rotation_onto_z(up)
+    turned = float(R[2, 2]) < LEVEL_COS  # a table within a degree of level is drawn as level
+    table_z = 0.0  # the table's height in the drawn frame: base z = 0, or under the nominal part
+    if turned:
+        nominal, corrected, scene = nominal @ R.T, corrected @ R.T, scene @ R.T
+        table_z = float(nominal[:, 2].min()) if len(nominal) else 0.0
     ref = np.vstack([nominal, corrected]) if len(nominal) + len(corrected) else scene
     if len(ref):
         lo, hi = ref.min(axis=0) - VIEW_MARGIN_M, ref.max(axis=0) + VIEW_MARGIN_M
@@ -123,7 +138,7 @@ def render_preview(scene_pts: np.ndarray, model_nominal_pts: np.ndarray,
         fig.text(x_px / W, 1.0 - y_px / H, text, va="top", ha="left", **kw)
 
     corners = np.array(np.meshgrid(*zip(lo, hi, strict=True))).reshape(3, -1).T
-    low = scene[:, 2] < TABLE_BAND_M
+    low = scene[:, 2] < table_z + TABLE_BAND_M
     for (top, slot_h), view in zip(_ROWS, ("top", "side"), strict=True):
         bx, by = coords(corners, view)
         extent = (bx.min(), bx.max(), by.min(), by.max())
@@ -131,7 +146,10 @@ def render_preview(scene_pts: np.ndarray, model_nominal_pts: np.ndarray,
         ph = max(int((extent[3] - extent[2]) * px_per_mm), 1)
         pw = max(int((extent[1] - extent[0]) * px_per_mm), 1)
         sx, sy = coords(scene, view)
-        names = ("x", "y") if view == "top" else ("along part", "z")
+        if turned:  # the base frame's axes are not the views' axes
+            names = ("table x", "table y") if view == "top" else ("along part", "height")
+        else:
+            names = ("x", "y") if view == "top" else ("along part", "z")
         for x0, (model, rgb, what) in zip(_COLS_X, (
                 (nominal, _BEFORE_RGB, "before: model at nominal (red)"),
                 (corrected, _AFTER_RGB, "after: model corrected (green)")), strict=True):

@@ -68,6 +68,9 @@ def test_the_part_is_found_on_a_table_that_is_not_level(level_scene, tmp_path, a
     assert result.accepted, result.reasons
     assert result.method == "planar+native"
     assert err.max() < 0.5, err.max()
+    # the support plane found is the table; the preview draws it level
+    assert float(result.table_normal @ W[:3, 2]) > np.cos(np.radians(0.5))
+    assert result.preview_png()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_a_wrong_table_normal_is_refused_not_accepted_wrong(level_scene, tmp_path):

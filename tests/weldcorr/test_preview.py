@@ -63,3 +63,22 @@ def test_rejects_bad_shapes():
     scene, nominal, corrected = _clouds()
     with pytest.raises(ValueError, match="model_nominal_pts"):
         render_preview(scene, nominal[:, :2], corrected, [])
+
+
+def test_a_table_that_is_not_level_is_drawn_as_a_level_one():
+    """The same clouds in a base frame turned 90 degrees (a robot on a wall): told the table's
+    normal, the preview draws the picture of the level case; without it, another one."""
+    from weldcorr.registration.geometry import rotation_from_vector
+
+    scene, nominal, corrected = _clouds()
+    level = _png(render_preview(scene, nominal, corrected, ["x 20.0 mm"]))
+    W = rotation_from_vector(np.radians(90.0) * np.array([1.0, 0.0, 0.0]))
+    turned = [c @ W.T for c in (scene, nominal, corrected)]
+    told = _png(render_preview(*turned, ["x 20.0 mm"], up=W[:, 2]))
+    blind = _png(render_preview(*turned, ["x 20.0 mm"]))
+    def rows_apart(a: np.ndarray, b: np.ndarray) -> int:
+        return int((~np.isclose(a, b, atol=1e-3).all(axis=-1)).any(axis=1).sum())
+
+    # only the two lines of axis names under the panels differ ("table x" for "x": 9 px each)
+    assert rows_apart(level, told) <= 20, rows_apart(level, told)
+    assert rows_apart(level, blind) > 100
