@@ -351,6 +351,8 @@ def run_alignment(
         return gates.evaluate(result, cfg.gates, free_space(result.T).share).accepted
 
     up = _up(plane, flt.plane.normal)
+    log.info("table normal (base frame) %s, from the %s", np.round(up, 4).tolist(),
+             "support plane found" if plane is not None else "configuration")
     with timer.stage("registration"):
         viewpoint = None if T_bc is None else T_bc[:3, 3]
         resample = None

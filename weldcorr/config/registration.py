@@ -56,7 +56,7 @@ class GlobalInitConfig(BaseModel):
     mutual_filter: bool = Field(
         default=True,
         description="keep only FPFH matches that are each other's nearest in both clouds (in "
-        "clutter, without it RANSAC missed the rs1 parasaurolophus from 5 of 8 seeds)",
+        "clutter, without it RANSAC missed the rs1 parasaurolophus from 5 of 10 seeds)",
     )
     seed: int = 0
     attempts: int = Field(default=3, ge=1, le=20, description="RANSAC restarts (new seeds)")
