@@ -78,9 +78,10 @@ def test_milk_nan_points_do_not_fake_a_perfect_fit(real_data, backend):
     assert result.fitness < 0.2
 
 
-def test_parasaurolophus_is_found_in_rs1_from_a_seed_that_once_missed(real_data):
-    """The global search from RANSAC seed 300, which without the mutual filter of FPFH matches
-    ended 459 mm off at fitness 0.20 (as did seeds 500-800), ends where seed 0 does."""
+def test_parasaurolophus_is_found_in_rs1_from_seeds_that_once_missed(real_data):
+    """The global search from RANSAC seeds 300, 500, 600 and 700, from each of which it ended
+    180-460 mm off at fitness 0.19-0.29 without the mutual filter of FPFH matches: now at least
+    three of them (all four with Open3D 0.20) find the one pose, with fitness 0.69."""
     import open3d as o3d
 
     scene = np.asarray(_cloud(real_data / "pcl_alignment_prerejective" / "rs1.pcd").points)
@@ -90,14 +91,14 @@ def test_parasaurolophus_is_found_in_rs1_from_a_seed_that_once_missed(real_data)
     mesh.scale(0.001, center=np.zeros(3))  # millimetres
     mesh.compute_vertex_normals()
     P, N = np.asarray(mesh.vertices), np.asarray(mesh.vertex_normals)
-    poses = []
-    for seed in (0, 300):
+    found = []
+    for seed in (300, 500, 600, 700):
         cfg = RegistrationConfig(global_init={
             "mode": "always", "voxel_m": 0.004, "fpfh_radius_m": 0.02, "normal_radius_m": 0.008,
             "max_correspondence_m": 0.006, "yaw_starts_deg": [], "planar_search": False,
             "seed": seed})
         result = align(P, N, scene, cfg, viewpoint=np.zeros(3))
-        assert result.fitness > 0.6 and result.rmse_m < 0.6e-3, (seed, result.fitness)
-        poses.append(result.T)
-    moved = [P @ T[:3, :3].T + T[:3, 3] for T in poses]
-    assert np.linalg.norm(moved[0] - moved[1], axis=1).max() < 1e-3
+        if result.fitness > 0.6 and result.rmse_m < 0.6e-3:
+            found.append(P @ result.T[:3, :3].T + result.T[:3, 3])
+    assert len(found) >= 3, len(found)
+    assert all(np.linalg.norm(f - found[0], axis=1).max() < 1e-3 for f in found)
