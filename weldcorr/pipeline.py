@@ -221,9 +221,9 @@ def _bottom(part: PartModel, normal) -> np.ndarray:
 def _up(plane, normal) -> np.ndarray:
     """The table's normal (base frame, unit) the global search turns the part about: the
     support plane's where one was found, else the configured one, else base z."""
-    if plane is not None:
-        return np.asarray(plane.normal, dtype=np.float64)
-    return np.asarray((0.0, 0.0, 1.0) if normal is None else normal, dtype=np.float64)
+    u = np.asarray(plane.normal if plane is not None else normal if normal is not None
+                   else (0.0, 0.0, 1.0), dtype=np.float64)
+    return u / np.linalg.norm(u)
 
 
 def _rejected(reason, timer, scene, model_pts, config) -> AlignmentResult:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.weldcorr.registration.synthetic import vertex_errors
 from weldcorr.config.pipeline import PipelineConfig
 from weldcorr.pipeline import PartModel, run_alignment
 from weldcorr.registration.geometry import rotation_from_vector
@@ -48,12 +49,6 @@ def _config(normal) -> PipelineConfig:
                                                       "plane": {"normal": list(normal)}}})
 
 
-def _errors_mm(part: PartModel, C_true: np.ndarray, C: np.ndarray) -> np.ndarray:
-    V = part.vertices
-    return np.linalg.norm((V @ C[:3, :3].T + C[:3, 3]) - (V @ C_true[:3, :3].T + C_true[:3, 3]),
-                          axis=1) * 1e3
-
-
 @pytest.mark.parametrize(("axis", "angle_deg"), [((1.0, 0.0, 0.0), 90.0),   # on a wall
                                                  ((0.0, 1.0, 0.0), 180.0),  # on the ceiling
                                                  ((1.0, 1.0, 0.0), 25.0)])  # a tilted fixture
@@ -64,7 +59,7 @@ def test_the_part_is_found_on_a_table_that_is_not_level(level_scene, tmp_path, a
                                      / np.linalg.norm(axis))
     part, T_bc, C_true = _turned(level_scene, W, tmp_path)
     result = run_alignment(part, level_scene.frames, T_bc, _config(W[:3, 2]))
-    err = _errors_mm(part, C_true, result.correction)
+    err = vertex_errors(part.vertices, C_true, result.correction) * 1e3  # mm
     assert result.accepted, result.reasons
     assert result.method == "planar+native"
     assert err.max() < 0.5, err.max()

@@ -55,11 +55,8 @@ def planar_starts(model_pts: np.ndarray, scene_pts: np.ndarray, count: int = 4,
     Q = np.asarray(scene_pts, dtype=np.float64)
     if len(P) == 0 or len(Q) == 0 or count < 1:
         return []
-    R = rotation_onto_z(up)
-    if np.array_equal(R, np.eye(3)):
-        return _starts_z(P, Q, count, yaw_range_deg, yaw_step_deg, cell_m)
-    turn = np.eye(4)
-    turn[:3, :3] = R
+    turn = np.eye(4)  # for base z the identity, which leaves every coordinate as it is
+    turn[:3, :3] = R = rotation_onto_z(up)
     return [turn.T @ T @ turn
             for T in _starts_z(P @ R.T, Q @ R.T, count, yaw_range_deg, yaw_step_deg, cell_m)]
 
