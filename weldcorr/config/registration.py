@@ -65,6 +65,12 @@ class GlobalInitConfig(BaseModel):
         description="a global candidate whose local fit has less fitness (and is not the best "
         "so far) is judged without the visibility and mesh refinements (saves time)",
     )
+    same_pose_m: float = Field(
+        default=0.0005, ge=0.0, le=0.01,
+        description="a start whose local ICP ends within this of a pose already judged (the "
+        "largest displacement of a model sample, m) is not judged again: the global search's "
+        "starts often meet at one pose (0: judge every start)",
+    )
     planar_search: bool = Field(
         default=True,
         description="before RANSAC, search every turn (within planar_yaw_range_deg) and slide "

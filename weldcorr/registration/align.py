@@ -14,7 +14,7 @@ from weldcorr.errors import InputError
 from weldcorr.neighbours import NearestIndex
 from weldcorr.registration.geometry import transform
 from weldcorr.registration.global_init import global_candidates, yaw_starts
-from weldcorr.registration.native import LocalFit, register_native
+from weldcorr.registration.native import LocalFit, ScenePyramid, register_native
 from weldcorr.registration.peak import fitness_peak
 from weldcorr.registration.planar import planar_starts
 from weldcorr.registration.quality import constraint_of_fit, fitness_rmse, inlier_share
@@ -34,9 +34,10 @@ FALLBACK_MIN_FITNESS = 0.6
 
 
 def _local(model_pts, model_normals, scene_pts, cfg: RegistrationConfig, T_init,
-           viewpoint=None) -> LocalFit:
+           viewpoint=None, pyramid: ScenePyramid | None = None) -> LocalFit:
     if cfg.backend == "native":
-        return register_native(model_pts, model_normals, scene_pts, cfg, T_init, viewpoint)
+        return register_native(model_pts, model_normals, scene_pts, cfg, T_init, viewpoint,
+                               pyramid)
     from weldcorr.registration import backends
 
     if cfg.backend == "open3d":
@@ -92,7 +93,7 @@ def _counted(P, N, T, viewpoint, max_incidence_deg: float = 90.0) -> np.ndarray:
 
 
 def _refine_visible(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint,
-                    resample: Resample | None = None):
+                    resample: Resample | None = None, pyramid: ScenePyramid | None = None):
     """Model samples still visible at the found pose, and the fine levels re-run with them.
 
     With ``resample`` the samples are drawn afresh for the found pose (exact, from the mesh),
@@ -120,7 +121,8 @@ def _refine_visible(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint,
                 pick = np.random.default_rng(1).choice(len(P2), cfg.max_model_points,
                                                        replace=False)
                 P2, N2 = P2[pick], N2[pick]
-        refit = register_native(P2, N2, Q, fine if k == 0 else _finest(fine), fit.T, viewpoint)
+        refit = register_native(P2, N2, Q, fine if k == 0 else _finest(fine), fit.T, viewpoint,
+                                pyramid)
         step = _step_size(fit.T, refit.T, P2)
         fit = LocalFit(refit.T, fit.iterations + refit.iterations, refit.converged)
         log.debug("visibility refine round %d (%s): %d samples, %.1f %% hidden, step %.3f mm",
@@ -143,7 +145,7 @@ def _step_size(T_a: np.ndarray, T_b: np.ndarray, P: np.ndarray) -> float:
 
 
 def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample, surface,
-            measured=None, neighbours=None, returns=None):
+            measured=None, neighbours=None, returns=None, pyramid: ScenePyramid | None = None):
     """Visibility refinement, then (with a mesh) the closest-point mesh step
     (``cfg.surface_refine``) and, with a viewpoint, the ray step (``cfg.ray_refine``, on the
     ``measured`` points, their ``neighbours`` and ``returns``, else on Q). A mesh step that
@@ -151,7 +153,7 @@ def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample
     used.
     Returns (fit, P, N, uncertainty): the uncertainty from the rays' information at the final
     pose where the ray step ran, unknown where it could not be used, else not checked."""
-    fit, P, N = _refine_visible(fit, P, N, Q, cfg, viewpoint, resample)
+    fit, P, N = _refine_visible(fit, P, N, Q, cfg, viewpoint, resample, pyramid)
     rays_due = _rays_due(surface, cfg, viewpoint)
     if surface is None or not np.isfinite(fit.T).all():
         return fit, P, N, Uncertainty.unknown() if rays_due else Uncertainty.not_checked()
@@ -205,8 +207,7 @@ def _finish(fit: LocalFit, P, N, tree, cfg, method, used_global, timings,
     constraint = constraint_of_fit(P[facing], N[facing], T, inliers, cfg.weak_constraint)
 
     def fitness_at(T_probe: np.ndarray) -> float:  # the same figure as above, at another pose
-        counted = _counted(P, N, T_probe, viewpoint, cfg.fitness_max_incidence_deg)
-        return inlier_share(P[counted], tree, T_probe, cfg.fitness_tolerance_m)
+        return _fitness_of(T_probe, P, N, tree, cfg, viewpoint)
 
     peak = fitness_peak(fitness_at, T, fitness, constraint, transform(T, P[seen]),
                         cfg.peak_steps_m, cfg.peak_directions)
@@ -214,6 +215,15 @@ def _finish(fit: LocalFit, P, N, tree, cfg, method, used_global, timings,
     return RegistrationResult(T, fitness, rmse, constraint, method, fit.iterations, used_global,
                               timings, fit.converged, centre, peak,
                               uncertainty or Uncertainty.not_checked())
+
+
+def _fitness_of(T: np.ndarray, P, N, tree, cfg: RegistrationConfig, viewpoint) -> float:
+    """The fitness ``_finish`` gives pose T (0 for a non-finite T), without its other figures:
+    enough to choose which global candidates to refine."""
+    if not np.isfinite(T).all():
+        return 0.0
+    counted = _counted(P, N, T, viewpoint, cfg.fitness_max_incidence_deg)
+    return inlier_share(P[counted], tree, T, cfg.fitness_tolerance_m)
 
 
 def _better(a: RegistrationResult, b: RegistrationResult, accept: Accept | None) -> bool:
@@ -332,8 +342,10 @@ def align(
                                  f"points, got shape {MN.shape}")
             MN = MN[finite]
         M = M[finite]
-    fit, Pv, Nv, unc = _polish(_local(P, N, Q, cfg, T0, viewpoint), P, N, Q, cfg, viewpoint,
-                               resample, surface, M, MN, MR)
+    pyramid = ScenePyramid(Q)  # the scene's ICP levels, shared by every start below
+    local_fit = _local(P, N, Q, cfg, T0, viewpoint, pyramid)
+    fit, Pv, Nv, unc = _polish(local_fit, P, N, Q, cfg, viewpoint, resample, surface, M, MN, MR,
+                               pyramid)
     t1 = time.perf_counter()
     best = _finish(fit, Pv, Nv, tree, cfg, cfg.backend, False, {"local": (t1 - t0) * 1e3},
                    viewpoint, unc)
@@ -349,13 +361,20 @@ def align(
     rough_uncertainty = Uncertainty.unknown() if _rays_due(surface, cfg, viewpoint) else None
     log.info("local result fitness %.3f; global search (mode %s)", best.fitness, mode)
     spent_ms: list[float] = []  # by the searches so far
+    judged = [local_fit.T]  # the local ICP's poses judged so far (before any refinement)
+    repeats = 0
     for source, T_g in _global_starts(P, N, Q, cfg.global_init, viewpoint, spent_ms,
                                      vertical):
         t4 = time.perf_counter()
-        fit = _local(P, N, Q, cfg, T_g, viewpoint)
-        rough = _finish(fit, P, N, tree, cfg, f"{source}+{cfg.backend}", True, {}, viewpoint,
-                        rough_uncertainty)
-        rough_fitness = float(np.nan_to_num(rough.fitness, nan=0.0))
+        fit = _local(P, N, Q, cfg, T_g, viewpoint, pyramid)
+        if _judged_before(fit.T, judged, P, cfg.global_init.same_pose_m):
+            repeats += 1
+            log.debug("%s start: the local ICP ended at a pose already judged", source)
+            best = dataclasses.replace(best, timings_ms=dict(
+                best.timings_ms, **{"global": sum(spent_ms)}))
+            continue
+        judged.append(fit.T)
+        rough_fitness = _fitness_of(fit.T, P, N, tree, cfg, viewpoint)
         log.debug("%s start: fitness %.3f after the local ICP", source, rough_fitness)
         # refine the promising candidates, and always the best so far (a model seen from one
         # side, such as a 360-degree scan, never reaches a high fitness)
@@ -363,13 +382,15 @@ def align(
         best_rough = max(best_rough, rough_fitness)
         if polish:
             fit, Pv, Nv, unc = _polish(fit, P, N, Q, cfg, viewpoint, resample, surface, M, MN,
-                                       MR)
+                                       MR, pyramid)
         timings = dict(best.timings_ms, **{"global": sum(spent_ms)},
                        refine=(time.perf_counter() - t4) * 1e3)
         if polish:
             cand = _finish(fit, Pv, Nv, tree, cfg, f"{source}+{cfg.backend}", True, timings,
                            viewpoint, unc)
         else:  # judged as it is: the rough figures are the candidate's
+            rough = _finish(fit, P, N, tree, cfg, f"{source}+{cfg.backend}", True, {},
+                            viewpoint, rough_uncertainty)
             cand = dataclasses.replace(rough, timings_ms=dict(timings, **rough.timings_ms))
         if _better(cand, best, accept):
             best = cand
@@ -377,4 +398,16 @@ def align(
             best = dataclasses.replace(best, timings_ms=timings)
         if accept is not None and accept(best):
             break
+    if repeats:
+        log.info("global search: %d starts ended at a pose already judged (not judged again)",
+                 repeats)
     return best
+
+
+def _judged_before(T: np.ndarray, judged: list[np.ndarray], P: np.ndarray,
+                   tolerance_m: float) -> bool:
+    """Whether pose T moves no model sample P more than ``tolerance_m`` (m) from where one of
+    the ``judged`` poses puts it. Never for a non-finite T or a tolerance of 0."""
+    if tolerance_m <= 0 or not np.isfinite(T).all():
+        return False
+    return any(np.isfinite(J).all() and _step_size(J, T, P) <= tolerance_m for J in judged)

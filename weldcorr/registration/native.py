@@ -167,6 +167,40 @@ def start_poses(P0: np.ndarray, Q0: np.ndarray, T: np.ndarray, cfg: Registration
     return starts
 
 
+class ScenePyramid:
+    """One scene's levels for the ICP: the scene in the model-centred frame, down-sampled to a
+    level's voxel, its k-d tree and (on request) its normals, each computed once.
+
+    ``align`` runs the local ICP from many starts on one scene; they share these. Keyed by
+    the model centroid (the frame the ICP works in, metres, base frame) and the level's
+    voxel and normal radius (metres), so a fit is the same with and without the pyramid.
+    """
+
+    def __init__(self, scene_pts: np.ndarray) -> None:
+        self.scene_pts = scene_pts
+        self._levels: dict[tuple, tuple[np.ndarray, NearestIndex]] = {}
+        self._normals: dict[tuple, np.ndarray] = {}
+
+    def __len__(self) -> int:
+        """How many levels (centre and voxel) have been computed."""
+        return len(self._levels)
+
+    def level(self, centre: np.ndarray, voxel_m: float) -> tuple[np.ndarray, NearestIndex]:
+        """The scene minus ``centre``, down-sampled to ``voxel_m``, and its k-d tree."""
+        key = (np.asarray(centre, dtype=float).tobytes(), float(voxel_m))
+        if key not in self._levels:
+            Q, _ = voxel_downsample(self.scene_pts - centre, voxel_m)
+            self._levels[key] = (Q, NearestIndex(Q))
+        return self._levels[key]
+
+    def normals(self, centre: np.ndarray, voxel_m: float, radius_m: float) -> np.ndarray:
+        """``scene_normals`` of ``level(centre, voxel_m)`` within ``radius_m``."""
+        key = (np.asarray(centre, dtype=float).tobytes(), float(voxel_m), float(radius_m))
+        if key not in self._normals:
+            self._normals[key] = scene_normals(self.level(centre, voxel_m)[0], radius_m)
+        return self._normals[key]
+
+
 def register_native(
     model_pts: np.ndarray,
     model_normals: np.ndarray,
@@ -174,14 +208,18 @@ def register_native(
     cfg: RegistrationConfig,
     T_init: np.ndarray,
     viewpoint: np.ndarray | None = None,
+    pyramid: ScenePyramid | None = None,
 ) -> LocalFit:
     """Robust LM ICP of the model onto the scene from ``T_init`` (4x4 correction, base frame).
 
     ``viewpoint``: the camera centre (base frame), to leave out model points facing away.
+    ``pyramid``: the ``ScenePyramid`` of ``scene_pts`` to reuse across calls (optional).
 
     The coarse level runs from each of ``start_poses``; the finer levels continue from the one
     that leaves the most model points close to the scene.
     """
+    if pyramid is None or pyramid.scene_pts is not scene_pts:
+        pyramid = ScenePyramid(scene_pts)
     centre = model_pts.mean(axis=0)
     S, S_inv = translation(-centre), translation(centre)
     P0, Q0 = model_pts - centre, scene_pts - centre
@@ -194,8 +232,7 @@ def register_native(
     total, converged = 0, False
     for k, level in enumerate(cfg.schedule):
         P, N = voxel_downsample(P0, level.voxel_m, model_normals)
-        Q, _ = voxel_downsample(Q0, level.voxel_m)
-        tree = NearestIndex(Q)
+        Q, tree = pyramid.level(centre, level.voxel_m)
         if k == 0:
             runs = [_run_level(P, N, tree, Q, T_s, level, cfg, None, view)
                     for T_s in start_poses(P0, Q0, T, cfg)]
@@ -207,7 +244,8 @@ def register_native(
         else:
             QN = None
             if cfg.normal_max_angle_deg < 90.0:
-                QN = scene_normals(Q, max(3.0 * level.voxel_m, cfg.normal_radius_m))
+                QN = pyramid.normals(centre, level.voxel_m,
+                                     max(3.0 * level.voxel_m, cfg.normal_radius_m))
             T, its, converged = _run_level(P, N, tree, Q, T, level, cfg, QN, view)
         total += its
         log.debug("level voxel=%.4f m: %d iterations, converged=%s", level.voxel_m, its,

@@ -94,3 +94,23 @@ def test_a_bad_table_normal_raises_input_error(part, up):
     _, pts, normals = part
     with pytest.raises(InputError, match="up must be"):
         align(pts, normals, pts, LOCAL, up=np.array(up))
+
+
+def test_a_shared_scene_pyramid_gives_the_same_fit_bit_for_bit(part):
+    """The ICP's scene levels, computed once and shared by several starts (as ``align``
+    does), change no fit: each start ends exactly where it ends on its own."""
+    from weldcorr.registration.native import ScenePyramid, register_native
+
+    mesh, pts, normals = part
+    C = yaw_about(np.radians(8.0), mesh.vertices.mean(axis=0), (0.02, -0.01, 0.0))
+    scene, _ = voxel_downsample(scene_of(mesh, C, 61), 0.002)
+    cfg = RegistrationConfig()
+    pyramid = ScenePyramid(scene)
+    starts = [np.eye(4), yaw_about(np.radians(-5.0), mesh.vertices.mean(axis=0), (0, 0, 0))]
+    for T0 in starts + starts:  # the second round finds every level in the pyramid
+        alone = register_native(pts, normals, scene, cfg, T0)
+        shared = register_native(pts, normals, scene, cfg, T0, pyramid=pyramid)
+        assert np.array_equal(alone.T, shared.T) and alone.iterations == shared.iterations
+        assert vertex_errors(mesh.vertices, C, shared.T).max() < 1.0e-3
+    levels = {round(v, 6) for v in (level.voxel_m for level in cfg.schedule)}
+    assert len(pyramid) == len(levels)  # one entry per level, reused by every start

@@ -43,9 +43,29 @@ def test_accept_callback_triggers_global_search(part):
         seen.append(result.used_global)
         return False
 
-    result = align(pts, normals, scene, RegistrationConfig(), accept=never)
+    every = RegistrationConfig(global_init={"same_pose_m": 0.0})  # judge each start
+    result = align(pts, normals, scene, every, accept=never)
     assert seen[0] is False and True in seen  # local judged first, then global candidates
     assert vertex_errors(mesh.vertices, C, result.T).max() < 1.0e-3  # the better one is kept
+
+
+def test_starts_that_end_at_a_pose_already_judged_are_not_judged_again(part):
+    """The global search's starts mostly meet at the part's pose (here the local ICP's too):
+    each pose is refined and judged once, and the result is the one judging every start gives."""
+    mesh, pts, normals = part
+    C = yaw_about(np.radians(2.0), mesh.vertices.mean(axis=0), (0.01, 0.0, 0.0))
+    scene, _ = voxel_downsample(scene_of(mesh, C, 52), 0.002)
+    judged = {0.0: [], 0.0005: []}
+    results = {}
+    for tol, seen in judged.items():
+        cfg = RegistrationConfig(global_init={"same_pose_m": tol})
+        results[tol] = align(pts, normals, scene, cfg, viewpoint=CAMERA,
+                             accept=lambda r, seen=seen: seen.append(r.T) or False)
+    assert len(judged[0.0005]) < len(judged[0.0]) - 3, {k: len(v) for k, v in judged.items()}
+    for T in judged[0.0005]:  # no pose judged twice
+        close = [vertex_errors(mesh.vertices, T, U).max() < 1e-4 for U in judged[0.0005]]
+        assert sum(close) == 1
+    assert vertex_errors(mesh.vertices, results[0.0].T, results[0.0005].T).max() < 1e-6
 
 
 def test_resample_hook_gives_samples_visible_at_the_found_pose(part):
