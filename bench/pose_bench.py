@@ -303,9 +303,11 @@ def run_real(quick: bool) -> list[dict]:
     models["parasaurolophus"] = (np.asarray(para.vertices), np.asarray(para.vertex_normals))
     gcfg = RegistrationConfig(
         global_init={"mode": "always", "voxel_m": 0.004, "fpfh_radius_m": 0.02,
-                     "normal_radius_m": 0.008, "attempts": 3, "max_correspondence_m": 0.006,
-                     # a hand-held scan has no known "up"
-                     "yaw_starts_deg": [], "planar_search": False},
+                     "normal_radius_m": 0.008, "max_correspondence_m": 0.006,
+                     # a hand-held scan has no known "up": no planar search, no yaw starts,
+                     # so RANSAC is the whole search and gets more attempts (each finds the
+                     # parasaurolophus about half the time; 3 missed it from 2 of 20 seeds)
+                     "yaw_starts_deg": [], "planar_search": False, "attempts": 8},
     )
     for name, (P, N) in models.items():
         poses = []
