@@ -9,6 +9,7 @@ import numpy as np
 import open3d as o3d
 import pytest
 
+from tests.weldcorr.registration.synthetic import vertex_errors
 from weldcorr.config.pipeline import PipelineConfig
 from weldcorr.errors import InputError
 from weldcorr.frames import read_frame
@@ -20,9 +21,7 @@ STAGES = ("median", "edges", "model", "to_base", "plane", "mean", "voxel", "outl
 
 
 def vertex_errors_mm(part: PartModel, C_est: np.ndarray, C_true: np.ndarray) -> np.ndarray:
-    V = part.vertices
-    return np.linalg.norm((V @ C_est[:3, :3].T + C_est[:3, 3])
-                          - (V @ C_true[:3, :3].T + C_true[:3, 3]), axis=1) * 1e3
+    return vertex_errors(part.vertices, C_true, C_est) * 1e3
 
 
 @pytest.fixture(scope="module")

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.weldcorr.registration.synthetic import vertex_errors
 from weldcorr.config.pipeline import PipelineConfig
 from weldcorr.pipeline import PartModel, run_alignment
 
@@ -33,9 +34,7 @@ def test_formerly_accepted_wrong_scenes_end_at_the_true_pose(tmp_path, seed):
                                    seed=seed, camera_model=1))
     part = PartModel.load(scene.model_path)
     result = run_alignment(part, scene.frames, scene.T_base_camera, _config())
-    V = part.vertices
-    err = np.linalg.norm((V @ result.correction[:3, :3].T + result.correction[:3, 3])
-                         - (V @ C_TRUE[:3, :3].T + C_TRUE[:3, 3]), axis=1)
+    err = vertex_errors(part.vertices, C_TRUE, result.correction)
     assert result.accepted, result.reasons
     assert err.max() < 0.5e-3, err.max()
     assert result.free_space < 0.05
@@ -80,8 +79,7 @@ def test_a_fit_slid_along_the_part_is_refused_as_no_peak_of_fitness(tmp_path):
 
     def run(config: PipelineConfig):
         result = run_alignment(part, scene.frames, scene.T_base_camera, config)
-        err = np.linalg.norm((V @ result.correction[:3, :3].T + result.correction[:3, 3])
-                             - (V @ C_CLAMPED[:3, :3].T + C_CLAMPED[:3, 3]), axis=1)
+        err = vertex_errors(V, C_CLAMPED, result.correction)
         return result, float(err.max())
 
     result, err = run(PipelineConfig())

@@ -11,6 +11,7 @@ import sys
 import numpy as np
 import pytest
 
+from tests.weldcorr.registration.synthetic import vertex_errors
 from weldcorr.cli import main
 
 CONTRACT_KEYS = {"accepted", "reasons", "correction", "quality", "timings_ms"}
@@ -43,8 +44,7 @@ def test_real_cli_subprocess_json_on_scene_folder(scene_dir):
     from cad.mesh import load_mesh
 
     V = np.asarray(load_mesh(scene_dir / "model.stl").vertices)
-    err_mm = np.linalg.norm((V @ est[:3, :3].T + est[:3, 3])
-                            - (V @ truth[:3, :3].T + truth[:3, 3]), axis=1) * 1e3
+    err_mm = vertex_errors(V, truth, est) * 1e3
     assert err_mm.mean() < 1.0 and err_mm.max() < 2.0
     assert "Traceback" not in proc.stderr
 

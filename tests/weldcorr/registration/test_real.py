@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.weldcorr.registration.synthetic import vertex_errors
 from weldcorr.config.registration import RegistrationConfig
 from weldcorr.registration import align, register_point_to_point
 from weldcorr.registration.geometry import rotation_from_vector, voxel_downsample
@@ -52,7 +53,7 @@ def test_milk_carton_is_found_at_identity_from_displaced_starts(real_data):
         D = np.eye(4)
         D[:3, :3], D[:3, 3] = R, centre - R @ centre + np.array(shift)
         result = align(P, N, S, cfg, T_init=D, viewpoint=np.zeros(3))
-        err = np.linalg.norm(M @ result.T[:3, :3].T + result.T[:3, 3] - M, axis=1)
+        err = vertex_errors(M, np.eye(4), result.T)
         assert err.max() < 0.5e-3, err.max()
         assert result.fitness > 0.95
         assert result.constraint.weak == ()
