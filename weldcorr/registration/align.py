@@ -93,7 +93,7 @@ def _counted(P, N, T, viewpoint, max_incidence_deg: float = 90.0) -> np.ndarray:
 
 
 def _refine_visible(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint,
-                    resample: Resample | None = None, pyramid: ScenePyramid | None = None):
+                    resample: Resample | None = None):
     """Model samples still visible at the found pose, and the fine levels re-run with them.
 
     With ``resample`` the samples are drawn afresh for the found pose (exact, from the mesh),
@@ -121,8 +121,7 @@ def _refine_visible(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint,
                 pick = np.random.default_rng(1).choice(len(P2), cfg.max_model_points,
                                                        replace=False)
                 P2, N2 = P2[pick], N2[pick]
-        refit = register_native(P2, N2, Q, fine if k == 0 else _finest(fine), fit.T, viewpoint,
-                                pyramid)
+        refit = register_native(P2, N2, Q, fine if k == 0 else _finest(fine), fit.T, viewpoint)
         step = _step_size(fit.T, refit.T, P2)
         fit = LocalFit(refit.T, fit.iterations + refit.iterations, refit.converged)
         log.debug("visibility refine round %d (%s): %d samples, %.1f %% hidden, step %.3f mm",
@@ -145,7 +144,7 @@ def _step_size(T_a: np.ndarray, T_b: np.ndarray, P: np.ndarray) -> float:
 
 
 def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample, surface,
-            measured=None, neighbours=None, returns=None, pyramid: ScenePyramid | None = None):
+            measured=None, neighbours=None, returns=None):
     """Visibility refinement, then (with a mesh) the closest-point mesh step
     (``cfg.surface_refine``) and, with a viewpoint, the ray step (``cfg.ray_refine``, on the
     ``measured`` points, their ``neighbours`` and ``returns``, else on Q). A mesh step that
@@ -153,7 +152,7 @@ def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample
     used.
     Returns (fit, P, N, uncertainty): the uncertainty from the rays' information at the final
     pose where the ray step ran, unknown where it could not be used, else not checked."""
-    fit, P, N = _refine_visible(fit, P, N, Q, cfg, viewpoint, resample, pyramid)
+    fit, P, N = _refine_visible(fit, P, N, Q, cfg, viewpoint, resample)
     rays_due = _rays_due(surface, cfg, viewpoint)
     if surface is None or not np.isfinite(fit.T).all():
         return fit, P, N, Uncertainty.unknown() if rays_due else Uncertainty.not_checked()
@@ -342,10 +341,11 @@ def align(
                                  f"points, got shape {MN.shape}")
             MN = MN[finite]
         M = M[finite]
-    pyramid = ScenePyramid(Q)  # the scene's ICP levels, shared by every start below
+    # the scene's ICP levels, shared by the local ICP of every start below (the refinements'
+    # ICP centres other model samples, so it gains nothing there)
+    pyramid = ScenePyramid(Q)
     local_fit = _local(P, N, Q, cfg, T0, viewpoint, pyramid)
-    fit, Pv, Nv, unc = _polish(local_fit, P, N, Q, cfg, viewpoint, resample, surface, M, MN, MR,
-                               pyramid)
+    fit, Pv, Nv, unc = _polish(local_fit, P, N, Q, cfg, viewpoint, resample, surface, M, MN, MR)
     t1 = time.perf_counter()
     best = _finish(fit, Pv, Nv, tree, cfg, cfg.backend, False, {"local": (t1 - t0) * 1e3},
                    viewpoint, unc)
@@ -382,7 +382,7 @@ def align(
         best_rough = max(best_rough, rough_fitness)
         if polish:
             fit, Pv, Nv, unc = _polish(fit, P, N, Q, cfg, viewpoint, resample, surface, M, MN,
-                                       MR, pyramid)
+                                       MR)
         timings = dict(best.timings_ms, **{"global": sum(spent_ms)},
                        refine=(time.perf_counter() - t4) * 1e3)
         if polish:
