@@ -363,15 +363,17 @@ def align(
     spent_ms: list[float] = []  # by the searches so far
     judged = [local_fit.T]  # the local ICP's poses judged so far (before any refinement)
     repeats = 0
+    refine_ms = 0.0  # the local ICP and refinements of every global start so far
     for source, T_g in _global_starts(P, N, Q, cfg.global_init, viewpoint, spent_ms,
                                      vertical):
         t4 = time.perf_counter()
         fit = _local(P, N, Q, cfg, T_g, viewpoint, pyramid)
         if _judged_before(fit.T, judged, P, cfg.global_init.same_pose_m):
             repeats += 1
+            refine_ms += (time.perf_counter() - t4) * 1e3
             log.debug("%s start: the local ICP ended at a pose already judged", source)
             best = dataclasses.replace(best, timings_ms=dict(
-                best.timings_ms, **{"global": sum(spent_ms)}))
+                best.timings_ms, **{"global": sum(spent_ms)}, refine=refine_ms))
             continue
         judged.append(fit.T)
         rough_fitness = _fitness_of(fit.T, P, N, tree, cfg, viewpoint)
@@ -383,20 +385,19 @@ def align(
         if polish:
             fit, Pv, Nv, unc = _polish(fit, P, N, Q, cfg, viewpoint, resample, surface, M, MN,
                                        MR)
-        timings = dict(best.timings_ms, **{"global": sum(spent_ms)},
-                       refine=(time.perf_counter() - t4) * 1e3)
         if polish:
-            cand = _finish(fit, Pv, Nv, tree, cfg, f"{source}+{cfg.backend}", True, timings,
-                           viewpoint, unc)
+            cand = _finish(fit, Pv, Nv, tree, cfg, f"{source}+{cfg.backend}", True,
+                           best.timings_ms, viewpoint, unc)
         else:  # judged as it is: the rough figures are the candidate's
-            rough = _finish(fit, P, N, tree, cfg, f"{source}+{cfg.backend}", True, {},
-                            viewpoint, rough_uncertainty)
-            cand = dataclasses.replace(rough, timings_ms=dict(timings, **rough.timings_ms))
+            cand = _finish(fit, P, N, tree, cfg, f"{source}+{cfg.backend}", True,
+                           best.timings_ms, viewpoint, rough_uncertainty)
         if _better(cand, best, accept):
             best = cand
-        else:
-            best = dataclasses.replace(best, timings_ms=timings)
-        if accept is not None and accept(best):
+        done = accept is not None and accept(best)
+        refine_ms += (time.perf_counter() - t4) * 1e3
+        best = dataclasses.replace(best, timings_ms=dict(
+            best.timings_ms, **{"global": sum(spent_ms)}, refine=refine_ms))
+        if done:
             break
     if repeats:
         log.info("global search: %d starts ended at a pose already judged (not judged again)",

@@ -87,3 +87,23 @@ def test_resample_hook_gives_samples_visible_at_the_found_pose(part):
     assert calls, "a 40 deg yaw hides nominal samples, so the hook must be used"
     err = vertex_errors(mesh.vertices, C, result.T)
     assert err.mean() < 0.3e-3 and err.max() < 1.0e-3, (err.mean(), err.max())
+
+
+def test_sub_timings_account_for_the_whole_search(part):
+    """``timings_ms`` splits the work: the local fit, the searches that give the starts, the
+    ICP and refinements of every start, and the figures of the result kept. Together they are
+    the call's time, so a slow refusal shows where its time went."""
+    import time
+
+    mesh, pts, normals = part
+    C = yaw_about(np.radians(40.0), mesh.vertices.mean(axis=0), (-0.13, 0.12, 0.0))
+    scene, _ = voxel_downsample(scene_of(mesh, C, 51), 0.002)
+    t0 = time.perf_counter()
+    result = align(pts, normals, scene, RegistrationConfig(), accept=lambda r: False,
+                   viewpoint=CAMERA)
+    wall_ms = (time.perf_counter() - t0) * 1e3
+    t = result.timings_ms
+    assert set(t) == {"local", "global", "refine", "quality"}, t
+    assert t["refine"] > 0 and t["global"] > 0 and t["local"] > 0
+    parts = t["local"] + t["global"] + t["refine"]
+    assert parts <= wall_ms and wall_ms - parts < 0.1 * wall_ms + 20.0, (t, wall_ms)
