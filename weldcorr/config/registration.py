@@ -68,7 +68,8 @@ class GlobalInitConfig(BaseModel):
     same_pose_m: float = Field(
         default=0.0005, ge=0.0, le=0.01,
         description="a start whose local ICP ends within this of a pose already judged (the "
-        "largest displacement of a model sample, m) is not judged again: the global search's "
+        "largest displacement of a model sample, m), or passes within it of a judged start's "
+        "pose after the same level, is not fitted on and judged again: the global search's "
         "starts often meet at one pose (0: judge every start)",
     )
     planar_search: bool = Field(

@@ -34,10 +34,13 @@ FALLBACK_MIN_FITNESS = 0.6
 
 
 def _local(model_pts, model_normals, scene_pts, cfg: RegistrationConfig, T_init,
-           viewpoint=None, pyramid: ScenePyramid | None = None) -> LocalFit:
+           viewpoint=None, pyramid: ScenePyramid | None = None,
+           after_level: Callable[[int, np.ndarray], bool] | None = None) -> LocalFit:
+    """The configured backend's local ICP; ``pyramid`` and ``after_level`` serve the native
+    one only (see ``register_native``)."""
     if cfg.backend == "native":
         return register_native(model_pts, model_normals, scene_pts, cfg, T_init, viewpoint,
-                               pyramid)
+                               pyramid, after_level)
     from weldcorr.registration import backends
 
     if cfg.backend == "open3d":
@@ -344,7 +347,9 @@ def align(
     # the scene's ICP levels, shared by the local ICP of every start below (the refinements'
     # ICP centres other model samples, so it gains nothing there)
     pyramid = ScenePyramid(Q)
-    local_fit = _local(P, N, Q, cfg, T0, viewpoint, pyramid)
+    trails = _Trails(P, cfg.global_init.same_pose_m)
+    local_fit = _local(P, N, Q, cfg, T0, viewpoint, pyramid, trails.recorder())
+    trails.keep(local_fit)
     fit, Pv, Nv, unc = _polish(local_fit, P, N, Q, cfg, viewpoint, resample, surface, M, MN, MR)
     t1 = time.perf_counter()
     best = _finish(fit, Pv, Nv, tree, cfg, cfg.backend, False, {"local": (t1 - t0) * 1e3},
@@ -361,21 +366,21 @@ def align(
     rough_uncertainty = Uncertainty.unknown() if _rays_due(surface, cfg, viewpoint) else None
     log.info("local result fitness %.3f; global search (mode %s)", best.fitness, mode)
     spent_ms: list[float] = []  # by the searches so far
-    judged = [local_fit.T]  # the local ICP's poses judged so far (before any refinement)
     repeats = 0
     refine_ms = 0.0  # the local ICP and refinements of every global start so far
     for source, T_g in _global_starts(P, N, Q, cfg.global_init, viewpoint, spent_ms,
                                      vertical):
         t4 = time.perf_counter()
-        fit = _local(P, N, Q, cfg, T_g, viewpoint, pyramid)
-        if _judged_before(fit.T, judged, P, cfg.global_init.same_pose_m):
+        fit = _local(P, N, Q, cfg, T_g, viewpoint, pyramid, trails.recorder())
+        if fit.stopped or trails.seen(fit.T):
             repeats += 1
             refine_ms += (time.perf_counter() - t4) * 1e3
-            log.debug("%s start: the local ICP ended at a pose already judged", source)
+            log.debug("%s start: the local ICP %s a pose already judged", source,
+                      "headed for" if fit.stopped else "ended at")
             best = dataclasses.replace(best, timings_ms=dict(
                 best.timings_ms, **{"global": sum(spent_ms)}, refine=refine_ms))
             continue
-        judged.append(fit.T)
+        trails.keep(fit)
         rough_fitness = _fitness_of(fit.T, P, N, tree, cfg, viewpoint)
         log.debug("%s start: fitness %.3f after the local ICP", source, rough_fitness)
         # refine the promising candidates, and always the best so far (a model seen from one
@@ -385,7 +390,6 @@ def align(
         if polish:
             fit, Pv, Nv, unc = _polish(fit, P, N, Q, cfg, viewpoint, resample, surface, M, MN,
                                        MR)
-        if polish:
             cand = _finish(fit, Pv, Nv, tree, cfg, f"{source}+{cfg.backend}", True,
                            best.timings_ms, viewpoint, unc)
         else:  # judged as it is: the rough figures are the candidate's
@@ -400,15 +404,46 @@ def align(
         if done:
             break
     if repeats:
-        log.info("global search: %d starts ended at a pose already judged (not judged again)",
+        log.info("global search: %d starts met a pose already judged (not judged again)",
                  repeats)
     return best
 
 
-def _judged_before(T: np.ndarray, judged: list[np.ndarray], P: np.ndarray,
-                   tolerance_m: float) -> bool:
-    """Whether pose T moves no model sample P more than ``tolerance_m`` (m) from where one of
-    the ``judged`` poses puts it. Never for a non-finite T or a tolerance of 0."""
-    if tolerance_m <= 0 or not np.isfinite(T).all():
-        return False
-    return any(np.isfinite(J).all() and _step_size(J, T, P) <= tolerance_m for J in judged)
+class _Trails:
+    """The poses the local ICP passed through (after each level) on its way to each pose
+    already judged, so that a start heading for one of them is not fitted and judged again.
+
+    Two poses are the same when no model sample P lies more than ``tolerance_m`` (m) apart
+    between them; a tolerance of 0 turns the check off. A start whose pose after a level is
+    the same as a judged start's after that level goes on through the same finer levels from
+    the same place, so its fit is stopped there (``LocalFit.stopped``); one that ends at a
+    judged pose (``seen``) is not judged again either.
+    """
+
+    def __init__(self, P: np.ndarray, tolerance_m: float) -> None:
+        self.P, self.tolerance_m = P, tolerance_m
+        self.trails: list[list[np.ndarray]] = []  # one per judged start: its levels' poses
+        self._current: list[np.ndarray] = []
+
+    def _same(self, A: np.ndarray, B: np.ndarray) -> bool:
+        return (self.tolerance_m > 0 and np.isfinite(A).all() and np.isfinite(B).all()
+                and _step_size(A, B, self.P) <= self.tolerance_m)
+
+    def recorder(self) -> Callable[[int, np.ndarray], bool]:
+        """``after_level`` for the next start's fit: records its poses and says whether the
+        pose after level k is one a judged start had after level k."""
+        self._current = current = []
+
+        def after_level(k: int, T: np.ndarray) -> bool:
+            current.append(T)
+            return any(len(t) > k + 1 and self._same(t[k], T) for t in self.trails)
+
+        return after_level
+
+    def seen(self, T: np.ndarray) -> bool:
+        """Whether the final pose T is one already judged."""
+        return any(self._same(t[-1], T) for t in self.trails)
+
+    def keep(self, fit: LocalFit) -> None:
+        """Record the last start's fit as judged (its levels' poses, then its final pose)."""
+        self.trails.append([*self._current, fit.T])

@@ -14,6 +14,7 @@ convergence thresholds or after its iteration limit.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,11 +40,14 @@ SORT_CELL_M = 0.01
 
 @dataclass(frozen=True)
 class LocalFit:
-    """Result of a local registration: T maps nominal model points onto the scene."""
+    """Result of a local registration: T maps nominal model points onto the scene.
+
+    ``stopped``: the caller's ``after_level`` ended the fit before its last level."""
 
     T: np.ndarray
     iterations: int
     converged: bool
+    stopped: bool = False
 
 
 def _residuals(P, N, Q, T, w_p2p):
@@ -209,11 +213,14 @@ def register_native(
     T_init: np.ndarray,
     viewpoint: np.ndarray | None = None,
     pyramid: ScenePyramid | None = None,
+    after_level: Callable[[int, np.ndarray], bool] | None = None,
 ) -> LocalFit:
     """Robust LM ICP of the model onto the scene from ``T_init`` (4x4 correction, base frame).
 
     ``viewpoint``: the camera centre (base frame), to leave out model points facing away.
     ``pyramid``: the ``ScenePyramid`` of ``scene_pts`` to reuse across calls (optional).
+    ``after_level(k, T)``: called after each level but the last with its index and pose (4x4
+    correction, base frame); if it returns True the fit ends there (``LocalFit.stopped``).
 
     The coarse level runs from each of ``start_poses``; the finer levels continue from the one
     that leaves the most model points close to the scene.
@@ -250,4 +257,7 @@ def register_native(
         total += its
         log.debug("level voxel=%.4f m: %d iterations, converged=%s", level.voxel_m, its,
                   converged)
+        last = k == len(cfg.schedule) - 1
+        if after_level is not None and not last and after_level(k, S_inv @ T @ S):
+            return LocalFit(S_inv @ T @ S, total, False, stopped=True)
     return LocalFit(S_inv @ T @ S, total, converged)

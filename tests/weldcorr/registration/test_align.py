@@ -114,3 +114,24 @@ def test_a_shared_scene_pyramid_gives_the_same_fit_bit_for_bit(part):
         assert vertex_errors(mesh.vertices, C, shared.T).max() < 1.0e-3
     levels = {round(v, 6) for v in (level.voxel_m for level in cfg.schedule)}
     assert len(pyramid) == len(levels)  # one entry per level, reused by every start
+
+
+def test_after_level_sees_each_level_and_can_end_the_fit(part):
+    """``after_level`` gets the pose after each level but the last; returning True ends the
+    fit there (``stopped``), and watching alone changes nothing."""
+    from weldcorr.registration.native import register_native
+
+    mesh, pts, normals = part
+    C = yaw_about(np.radians(8.0), mesh.vertices.mean(axis=0), (0.02, -0.01, 0.0))
+    scene, _ = voxel_downsample(scene_of(mesh, C, 62), 0.002)
+    cfg = RegistrationConfig()
+    plain = register_native(pts, normals, scene, cfg, np.eye(4))
+    seen = []
+    watched = register_native(pts, normals, scene, cfg, np.eye(4),
+                              after_level=lambda k, T: seen.append((k, T)) and False)
+    assert [k for k, _ in seen] == list(range(len(cfg.schedule) - 1))
+    assert np.array_equal(watched.T, plain.T) and not watched.stopped
+    stopped = register_native(pts, normals, scene, cfg, np.eye(4), after_level=lambda k, T: True)
+    assert stopped.stopped and not stopped.converged
+    assert np.array_equal(stopped.T, seen[0][1])  # the pose after the coarse level
+    assert vertex_errors(mesh.vertices, C, plain.T).max() < 1.0e-3
