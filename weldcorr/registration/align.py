@@ -367,18 +367,14 @@ def align(
     log.info("local result fitness %.3f; global search (mode %s)", best.fitness, mode)
     spent_ms: list[float] = []  # by the searches so far
     repeats = 0
-    refine_ms = 0.0  # the local ICP and refinements of every global start so far
+    t_search = time.perf_counter()
     for source, T_g in _global_starts(P, N, Q, cfg.global_init, viewpoint, spent_ms,
                                      vertical):
-        t4 = time.perf_counter()
         fit = _local(P, N, Q, cfg, T_g, viewpoint, pyramid, trails.recorder())
         if fit.stopped or trails.seen(fit.T):
             repeats += 1
-            refine_ms += (time.perf_counter() - t4) * 1e3
             log.debug("%s start: the local ICP %s a pose already judged", source,
                       "headed for" if fit.stopped else "ended at")
-            best = dataclasses.replace(best, timings_ms=dict(
-                best.timings_ms, **{"global": sum(spent_ms)}, refine=refine_ms))
             continue
         trails.keep(fit)
         rough_fitness = _fitness_of(fit.T, P, N, tree, cfg, viewpoint)
@@ -397,16 +393,17 @@ def align(
                            best.timings_ms, viewpoint, rough_uncertainty)
         if _better(cand, best, accept):
             best = cand
-        done = accept is not None and accept(best)
-        refine_ms += (time.perf_counter() - t4) * 1e3
-        best = dataclasses.replace(best, timings_ms=dict(
-            best.timings_ms, **{"global": sum(spent_ms)}, refine=refine_ms))
-        if done:
+        if accept is not None and accept(best):
             break
     if repeats:
         log.info("global search: %d starts met a pose already judged (not judged again)",
                  repeats)
-    return best
+    # the searches that gave the starts, and everything done with the starts (ICP, refinements,
+    # judging): together the time since the local result
+    search_ms = sum(spent_ms)
+    refine_ms = (time.perf_counter() - t_search) * 1e3 - search_ms
+    return dataclasses.replace(best, timings_ms=dict(best.timings_ms, **{"global": search_ms},
+                                                    refine=refine_ms))
 
 
 class _Trails:
