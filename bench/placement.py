@@ -55,6 +55,7 @@ def sweep(parts: list[str], azimuths: list[float], tilts: list[float], yaws_deg:
     from cad.placement import pose_information
     from cad.scene import displacement
     from cad.scene_objects import clamp_for, table_meshes
+    from weldcorr.registration.uncertainty import from_covariance
 
     rows = []
     table = table_meshes()
@@ -75,7 +76,8 @@ def sweep(parts: list[str], azimuths: list[float], tilts: list[float], yaws_deg:
                     for others in around:
                         info = pose_information(mesh, T, frames=frames, others=others)
                         yaw_sd.append(float(info.rotation_sd_deg[2]))
-                        vertex_sd.append(info.vertex_sd_mm(mesh.vertices))
+                        vertex_sd.append(from_covariance(info.covariance, info.centre_m,
+                                                         mesh.vertices).vertex_max_mm)
                         pixels.append(info.pixels)
                 rows.append({"part": name, "azimuth_deg": az, "tilt_deg": tilt,
                              "yaw_sd_deg": max(yaw_sd), "vertex_sd_mm": max(vertex_sd),

@@ -28,7 +28,9 @@ from cad.raycast import cast, raycasting_scene
 class PoseInformation:
     """The bound for one camera pose: ``covariance`` (6x6, twist (omega, v) about ``centre_m``,
     base axes; inf in the rows and columns of coordinates a free direction moves), the pixels
-    on the part, and figures in the robot's units."""
+    on the part, and figures in the robot's units. What it means for the part's vertices is
+    ``weldcorr.registration.uncertainty.from_covariance``, the one mapping the fit's own
+    uncertainty uses too."""
 
     covariance: np.ndarray
     centre_m: np.ndarray
@@ -43,18 +45,6 @@ class PoseInformation:
     def translation_sd_mm(self) -> np.ndarray:
         """1-sigma translation along base x, y, z (millimetres)."""
         return np.sqrt(np.diag(self.covariance)[3:]) * 1e3
-
-    def vertex_sd_mm(self, vertices_m: np.ndarray) -> float:
-        """1-sigma displacement of the worst of ``vertices_m`` (base frame) in millimetres."""
-        if not np.isfinite(self.covariance).all():
-            return math.inf
-        h = np.asarray(vertices_m, dtype=float) - self.centre_m
-        worst = 0.0
-        for p in h:
-            J = np.hstack([-np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]],
-                                      [-p[1], p[0], 0.0]]), np.eye(3)])
-            worst = max(worst, float(np.trace(J @ self.covariance @ J.T)))
-        return math.sqrt(worst) * 1e3
 
 
 def pose_information(part: trimesh.Trimesh, T_base_camera: np.ndarray,

@@ -8,9 +8,15 @@ import numpy as np
 import trimesh
 
 from cad.camera import Intrinsics, NoiseModel, look_at
-from cad.placement import pose_information
+from cad.placement import PoseInformation, pose_information
+from weldcorr.registration.uncertainty import from_covariance
 
 K = Intrinsics(160, 120, 114.2, 114.2, 79.5, 59.5, 0.5, 4.5)
+
+
+def _vertex_sd_mm(info: PoseInformation, vertices: np.ndarray) -> float:
+    """The worst vertex's 1-sigma displacement under the bound (mm), as the bench maps it."""
+    return from_covariance(info.covariance, info.centre_m, vertices).vertex_max_mm
 
 
 def test_a_slab_seen_from_above_holds_height_and_tilt_only():
@@ -26,7 +32,7 @@ def test_a_slab_seen_from_above_holds_height_and_tilt_only():
     assert expected * cos**2 * 0.9 < info.translation_sd_mm[2] < expected * 1.05
     assert np.isinf(info.translation_sd_mm[:2]).all() and np.isinf(info.rotation_sd_deg[2])
     assert np.isfinite(info.rotation_sd_deg[:2]).all()
-    assert math.isinf(info.vertex_sd_mm(slab.vertices))
+    assert math.isinf(_vertex_sd_mm(info, slab.vertices))
 
 
 def test_more_frames_less_noise_and_a_face_turned_toward_the_camera_hold_more():
@@ -37,7 +43,7 @@ def test_more_frames_less_noise_and_a_face_turned_toward_the_camera_hold_more():
     twenty = pose_information(box, T, K, NoiseModel.kinect_v2(), frames=20)
     np.testing.assert_allclose(twenty.translation_sd_mm, five.translation_sd_mm / 2, rtol=0.02)
     assert np.isfinite(five.covariance).all()
-    assert five.vertex_sd_mm(box.vertices) < 0.5
+    assert _vertex_sd_mm(five, box.vertices) < 0.5
     # seen from straight above, the side faces hold nothing: x, y and yaw are free
     above = pose_information(box, look_at(np.array([0.0, 0.0, 1.0]), np.array([0, 0, 0.05])),
                              K, NoiseModel.kinect_v2())
