@@ -367,7 +367,6 @@ def align(
     log.info("local result fitness %.3f; global search (mode %s)", best.fitness, mode)
     spent_ms: list[float] = []  # by the searches so far
     repeats = 0
-    t_search = time.perf_counter()
     for source, T_g in _global_starts(P, N, Q, cfg.global_init, viewpoint, spent_ms,
                                      vertical):
         fit = _local(P, N, Q, cfg, T_g, viewpoint, pyramid, trails.recorder())
@@ -398,10 +397,12 @@ def align(
     if repeats:
         log.info("global search: %d starts met a pose already judged (not judged again)",
                  repeats)
-    # the searches that gave the starts, and everything done with the starts (ICP, refinements,
-    # judging): together the time since the local result
+    # the time since the local result: the searches that gave the starts, the figures of the
+    # result kept, and everything else done with the starts (ICP, refinements, judging; the
+    # local result's own figures with them), so that the four keys add up to the call's time
     search_ms = sum(spent_ms)
-    refine_ms = (time.perf_counter() - t_search) * 1e3 - search_ms
+    refine_ms = ((time.perf_counter() - t1) * 1e3 - search_ms
+                 - best.timings_ms.get("quality", 0.0))
     return dataclasses.replace(best, timings_ms=dict(best.timings_ms, **{"global": search_ms},
                                                     refine=refine_ms))
 

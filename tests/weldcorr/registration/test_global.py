@@ -105,5 +105,5 @@ def test_sub_timings_account_for_the_whole_search(part):
     t = result.timings_ms
     assert set(t) == {"local", "global", "refine", "quality"}, t
     assert t["refine"] > 0 and t["global"] > 0 and t["local"] > 0
-    parts = t["local"] + t["global"] + t["refine"]
-    assert parts <= wall_ms and wall_ms - parts < 0.1 * wall_ms + 20.0, (t, wall_ms)
+    parts = t["local"] + t["global"] + t["refine"] + t["quality"]
+    assert parts <= wall_ms and wall_ms - parts < 0.02 * wall_ms + 5.0, (t, wall_ms)
