@@ -65,9 +65,11 @@ C_CLAMPED = np.array([[0.9922657848949307, 0.12413143085797104, 0.0, -0.03040845
                       [0.0, 0.0, 0.0, 1.0]])
 
 
-def test_a_fit_slid_along_the_part_is_refused_as_no_peak_of_fitness(tmp_path):
+def test_a_fit_slid_along_the_part_is_refused(tmp_path):
     """Before the fitness-peak gate this scene was accepted 7.1 mm off along the bracket's
-    length (fitness 0.80, every other gate passed). It must be refused, or found."""
+    length (fitness 0.80, every other gate passed). It must be refused, or found; since
+    weakly held directions are fitted down to 0.0003 it ends 6.9 mm off, at a peak of fitness,
+    and the uncertainty gate refuses it (the length stays unheld)."""
     from cad.camera import default_camera_pose
     from cad.scene import load_scene, write_scene
 
@@ -84,12 +86,20 @@ def test_a_fit_slid_along_the_part_is_refused_as_no_peak_of_fitness(tmp_path):
 
     result, err = run(PipelineConfig())
     assert not result.accepted or err < 1e-3, (err, result.reasons)
-    assert any("not a peak of fitness" in r for r in result.reasons), result.reasons
-    assert result.peak.gain > 0.0
-    # without the probes the uncertainty gate refuses it too: along the length the ray step
-    # finds too little information to move the part (it keeps the closest-point step's value),
-    # so the pixels are not counted as holding that direction
-    alone, err_alone = run(PipelineConfig.model_validate({"registration": {"peak_steps_m": []}}))
+    # the mesh and ray steps leave the length (held below surface_min_information) where the
+    # ICP put it, so the pixels are not counted as holding that direction
+    assert ("uncertain: the measured points do not hold every direction of the pose"
+            in result.reasons), result.reasons
+    # with the limit at 0.001 (its value until 2026-12-15) the fit slides farther along the
+    # length, to a pose that is no peak of fitness: the probes name it
+    slid, err_slid = run(PipelineConfig.model_validate(
+        {"registration": {"surface_min_information": 0.001}}))
+    assert not slid.accepted and err_slid > 2e-3, (err_slid, slid.reasons)
+    assert any("not a peak of fitness" in r for r in slid.reasons), slid.reasons
+    assert slid.peak.gain > 0.0
+    # without the probes the uncertainty gate refuses it too
+    alone, err_alone = run(PipelineConfig.model_validate({"registration": {
+        "peak_steps_m": [], "surface_min_information": 0.001}}))
     assert not alone.accepted and err_alone > 2e-3, (err_alone, alone.reasons)
     assert ("uncertain: the measured points do not hold every direction of the pose"
             in alone.reasons), alone.reasons

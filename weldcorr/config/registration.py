@@ -154,7 +154,7 @@ class RegistrationConfig(BaseModel):
         description="a surface refinement that moves a model sample farther is discarded",
     )
     surface_min_information: float = Field(
-        default=0.001, ge=0.0,
+        default=0.0003, ge=0.0,
         description="surface refinement leaves directions with less normalized information",
     )
     surface_max_incidence_deg: float = Field(

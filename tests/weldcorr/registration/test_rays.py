@@ -225,7 +225,7 @@ def test_align_checks_the_measured_neighbours(part, tilted):
 
 
 def test_a_direction_held_by_a_handful_of_points_keeps_its_value_and_counts_as_unheld():
-    """4000 points on a slab's top, 1000 on its +y side and 3 on its +x side: x has normalized
+    """20000 points on a slab's top, 4000 on its +y side and 3 on its +x side: x has normalized
     information below ``surface_min_information`` (weights 1/sigma^2 normalized by their sum)
     and gets no step, as in the surface refinement; the information reported for the
     uncertainty then holds nothing along it (the fit did not use it), so the uncertainty is
@@ -237,9 +237,9 @@ def test_a_direction_held_by_a_handful_of_points_keeps_its_value_and_counts_as_u
     slab.apply_translation((0.0, 0.0, -0.005))
     rng = np.random.default_rng(4)
     view = np.array([0.5, 0.5, 0.6])
-    top = np.column_stack([rng.uniform(-0.09, 0.09, (4000, 2)), rng.normal(0.0, 0.0005, 4000)])
-    y_side = np.column_stack([rng.uniform(-0.09, 0.09, 1000), rng.normal(0.1, 0.0005, 1000),
-                              rng.uniform(-0.009, -0.001, 1000)])
+    top = np.column_stack([rng.uniform(-0.09, 0.09, (20000, 2)), rng.normal(0.0, 0.0005, 20000)])
+    y_side = np.column_stack([rng.uniform(-0.09, 0.09, 4000), rng.normal(0.1, 0.0005, 4000),
+                              rng.uniform(-0.009, -0.001, 4000)])
     x_side = np.column_stack([np.full(3, 0.1), rng.uniform(-0.05, 0.05, 3), np.full(3, -0.005)])
     start = _nudged(np.eye(4), np.zeros(3), (0.001, 0.0, 0.0), (0.0, 0.0, 0.0))
     pts, surface, cfg = np.vstack([top, y_side, x_side]), MeshSurface.of(slab), RegistrationConfig()
