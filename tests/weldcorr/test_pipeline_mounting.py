@@ -19,9 +19,9 @@ from weldcorr.registration.geometry import rotation_from_vector
 
 #: A bracket turned -40 degrees on its table and slid -130 / 120 mm: on a level table the local
 #: ICP does not reach it and the planar search's first start does. Scene seed 4246 holds it to
-#: 0.12 mm predicted, well inside the uncertainty gate (seed 4242 sat at 0.19-0.22 mm, where
-#: a world turned by 90 degrees ended 0.2 mm elsewhere along the weakly held direction and
-#: crossed the 0.2 mm limit either way).
+#: 0.12 mm predicted, well inside the uncertainty gate (seed 4242 sat at 0.19-0.22 mm: turned
+#: by 90 or 180 degrees its fit ended 0.2 mm elsewhere along the weakly held direction, over
+#: the 0.2 mm limit).
 YAW_RAD, SHIFT_M = np.radians(-40.0), (-0.13, 0.12)
 
 
