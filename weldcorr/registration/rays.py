@@ -43,6 +43,11 @@ log = logging.getLogger(__name__)
 #: Incidence band edges (deg) for the noise spread (see ``band_spread`` for sparse bands).
 BAND_EDGES_DEG = (0.0, 45.0, 60.0, 68.0, 74.0, 78.0, 82.0, 86.0, 90.0)
 MIN_BAND_POINTS = 30
+#: Above this incidence (deg) the noise along the normal grows with incidence: no band starting
+#: above it gets a spread below the band beneath it, however many points it has. (Below it the
+#: normal noise of a time-of-flight camera can fall: range noise times cos; on the simulated
+#: Kinect v2 it is lowest at 65-75 deg.)
+GROWING_FROM_DEG = 74.0
 MIN_SPARSE_POINTS = 5
 #: Tukey scale in units of the band's spread (the usual 95 % efficiency constant).
 TUKEY_SIGMAS = 4.685
@@ -65,6 +70,11 @@ def band_spread(r: np.ndarray, incidence_deg: np.ndarray, floor: float) -> np.nd
     A band with fewer than ``MIN_BAND_POINTS`` residuals never gets less than the band below
     it (noise grows with incidence; a few points would otherwise be trusted too much): it
     takes the larger of its own spread (from ``MIN_SPARSE_POINTS`` on) and the lower band's.
+    A band starting above ``GROWING_FROM_DEG`` never does, whatever its count: points paired
+    with a face at grazing incidence that the fit has just moved onto them can look precise
+    (with ``frames.ray_min_frames`` 1, on a ±150 mm tframe 32 points at 82-86 deg showed
+    0.42 mm where the camera's noise is 1.5 mm, and their weight put the part 0.45 mm off with
+    0.07 mm predicted).
     """
     edges = np.asarray(BAND_EDGES_DEG)
     band = np.clip(np.searchsorted(edges, incidence_deg, side="right") - 1, 0, len(edges) - 2)
@@ -84,6 +94,9 @@ def band_spread(r: np.ndarray, incidence_deg: np.ndarray, floor: float) -> np.nd
     for b in reversed(range(len(sig) - 1)):  # no band below with data: take the one above
         if np.isnan(sig[b]):
             sig[b] = sig[b + 1]
+    for b in range(1, len(sig)):  # above GROWING_FROM_DEG, never below the band beneath
+        if edges[b] > GROWING_FROM_DEG:
+            sig[b] = max(sig[b], sig[b - 1])
     return sig[band]
 
 

@@ -125,6 +125,23 @@ def test_band_spread_follows_the_noise_and_never_trusts_a_sparse_band_more():
     assert band_spread(np.zeros(50), np.full(50, 10.0), 2e-4)[0] == 2e-4  # the floor
 
 
+def test_band_spread_never_falls_with_incidence_at_grazing_incidence():
+    """Many points at 84 deg whose residuals look precise (faces paired at grazing incidence
+    the fit has just moved onto them) get the spread of the band beneath, not their own; up to
+    74 deg the normal noise can fall with incidence (range noise times cos), so a precise band
+    there keeps its own."""
+    rng = np.random.default_rng(2)
+    inc = np.concatenate([np.full(400, 20.0), np.full(300, 64.0), np.full(200, 76.0),
+                          np.full(60, 84.0)])
+    r = np.concatenate([rng.normal(0, 0.0012, 400), rng.normal(0, 0.0007, 300),
+                        rng.normal(0, 0.0009, 200), rng.normal(0, 0.0003, 60)])
+    sig = band_spread(r, inc, 1e-5)
+    assert 0.0011 < sig[0] < 0.0014
+    assert 0.0006 < sig[400] < 0.0008  # below the band at 20 deg: its own
+    assert 0.0008 < sig[700] < 0.001
+    assert sig[-1] == pytest.approx(sig[700])  # 60 points at 0.3 mm: the band beneath
+
+
 def test_align_uses_the_measured_points_for_the_ray_step(part, tilted):
     """``align(..., measured_pts=)``: the ray step fits those points; without a viewpoint or
     with ``ray_refine`` off the result is the closest-point one."""
