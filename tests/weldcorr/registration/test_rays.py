@@ -112,12 +112,17 @@ def test_too_few_points_leave_the_pose_unchanged():
     assert iterations == 0 and not converged
 
 
+def _band_residuals(seed: int, *groups: tuple[int, float, float]):
+    """Residuals (m) and incidences (deg) of groups of (count, incidence deg, sigma m)."""
+    rng = np.random.default_rng(seed)
+    inc = np.concatenate([np.full(n, a) for n, a, _ in groups])
+    r = np.concatenate([rng.normal(0, s, n) for n, _, s in groups])
+    return r, inc
+
+
 def test_band_spread_follows_the_noise_and_never_trusts_a_sparse_band_more():
-    rng = np.random.default_rng(1)
-    inc = np.concatenate([np.full(400, 20.0), np.full(300, 70.0), np.full(8, 80.0),
-                          np.full(2, 84.0)])
-    r = np.concatenate([rng.normal(0, 0.0005, 400), rng.normal(0, 0.002, 300),
-                        rng.normal(0, 0.0001, 8), rng.normal(0, 0.0001, 2)])
+    r, inc = _band_residuals(1, (400, 20.0, 0.0005), (300, 70.0, 0.002), (8, 80.0, 0.0001),
+                             (2, 84.0, 0.0001))
     sig = band_spread(r, inc, 1e-5)
     assert 0.0004 < sig[0] < 0.0006 and 0.0017 < sig[400] < 0.0023
     assert sig[700] == pytest.approx(sig[400])  # 8 points that look precise: the band below
@@ -130,11 +135,8 @@ def test_band_spread_never_falls_with_incidence_at_grazing_incidence():
     the fit has just moved onto them) get the spread of the band beneath, not their own; up to
     74 deg the normal noise can fall with incidence (range noise times cos), so a precise band
     there keeps its own."""
-    rng = np.random.default_rng(2)
-    inc = np.concatenate([np.full(400, 20.0), np.full(300, 64.0), np.full(200, 76.0),
-                          np.full(60, 84.0)])
-    r = np.concatenate([rng.normal(0, 0.0012, 400), rng.normal(0, 0.0007, 300),
-                        rng.normal(0, 0.0009, 200), rng.normal(0, 0.0003, 60)])
+    r, inc = _band_residuals(2, (400, 20.0, 0.0012), (300, 64.0, 0.0007), (200, 76.0, 0.0009),
+                             (60, 84.0, 0.0003))
     sig = band_spread(r, inc, 1e-5)
     assert 0.0011 < sig[0] < 0.0014
     assert 0.0006 < sig[400] < 0.0008  # below the band at 20 deg: its own
