@@ -67,10 +67,11 @@ def band_spread(r: np.ndarray, incidence_deg: np.ndarray, floor: float) -> np.nd
     """Robust spread (1.4826 x median |r|, at least ``floor``) of residuals per incidence band,
     for each residual.
 
-    A band with fewer than ``MIN_BAND_POINTS`` residuals never gets less than the band below
-    it (noise grows with incidence; a few points would otherwise be trusted too much): it
-    takes the larger of its own spread (from ``MIN_SPARSE_POINTS`` on) and the lower band's.
-    A band starting above ``GROWING_FROM_DEG`` never does, whatever its count: points paired
+    A band never gets less than the band below it (noise grows with incidence; points that
+    look precise would otherwise be trusted too much): it takes the larger of its own spread
+    (from ``MIN_SPARSE_POINTS`` on) and the lower band's, unless it holds ``MIN_BAND_POINTS``
+    residuals and starts at or below ``GROWING_FROM_DEG``. Above that, a band is not trusted
+    whatever its count: points paired
     with a face at grazing incidence that the fit has just moved onto them can look precise
     (with ``frames.ray_min_frames`` 1, on a ±150 mm tframe 32 points at 82-86 deg showed
     0.42 mm where the camera's noise is 1.5 mm, and their weight put the part 0.45 mm off with
@@ -86,7 +87,8 @@ def band_spread(r: np.ndarray, incidence_deg: np.ndarray, floor: float) -> np.nd
         own[:] = max(1.4826 * float(np.median(np.abs(r))), floor) if len(r) else floor
     sig = own.copy()
     for b in range(len(sig)):
-        if count[b] >= MIN_BAND_POINTS and not np.isnan(own[b]):
+        trusted = count[b] >= MIN_BAND_POINTS and edges[b] <= GROWING_FROM_DEG
+        if trusted and not np.isnan(own[b]):
             continue
         below = sig[b - 1] if b > 0 else np.nan
         sig[b] = np.nanmax([own[b], below]) if not (np.isnan(own[b]) and np.isnan(below)) \
@@ -94,9 +96,6 @@ def band_spread(r: np.ndarray, incidence_deg: np.ndarray, floor: float) -> np.nd
     for b in reversed(range(len(sig) - 1)):  # no band below with data: take the one above
         if np.isnan(sig[b]):
             sig[b] = sig[b + 1]
-    for b in range(1, len(sig)):  # above GROWING_FROM_DEG, never below the band beneath
-        if edges[b] > GROWING_FROM_DEG:
-            sig[b] = max(sig[b], sig[b - 1])
     return sig[band]
 
 
