@@ -1,10 +1,9 @@
 # weldcorr cell service image (also runs the fake controller in docker-compose.yml).
-# Not built on the build machines (no Docker engine there); validated by `docker-compose config`.
 FROM python:3.11-slim-bookworm
 
-# Open3D needs libusb-1.0 and libgomp at import time.
+# Open3D needs libusb-1.0, libgomp, libEGL and libGL (with libX11) at import time.
 RUN apt-get update \
-    && apt-get install -y --no-install-recommends libusb-1.0-0 libgomp1 \
+    && apt-get install -y --no-install-recommends libusb-1.0-0 libgomp1 libegl1 libgl1 \
     && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /app

@@ -39,9 +39,27 @@ def test_compose_validation_catches_a_broken_file(tmp_path):
     assert res.returncode != 0
 
 
-def test_dockerfile_installs_the_system_libraries():
-    text = (ROOT / "Dockerfile").read_text()
-    assert "libusb-1.0-0" in text and "libgomp1" in text
+#: Debian packages Open3D needs to import (its pybind module links libEGL, libGL and libX11;
+#: python:3.11-slim has none of them: the image failed on ``import open3d`` without them).
+OPEN3D_SYSTEM_PACKAGES = {"libusb-1.0-0", "libgomp1", "libegl1", "libgl1"}
+
+
+def _dockerfile_apt_packages() -> set[str]:
+    text = (ROOT / "Dockerfile").read_text().replace("\\\n", " ")
+    line = next(ln for ln in text.splitlines() if "apt-get install" in ln)
+    words = line.split("apt-get install", 1)[1].split("&&", 1)[0].split()
+    return {w for w in words if not w.startswith("-")}
+
+
+def _setup_apt_packages() -> set[str]:
+    line = next(ln for ln in (ROOT / "scripts" / "setup").read_text().splitlines()
+                if ln.startswith("APT_PACKAGES=("))
+    return set(line.split("(", 1)[1].split(")", 1)[0].split())
+
+
+def test_dockerfile_and_setup_install_what_open3d_needs():
+    assert not OPEN3D_SYSTEM_PACKAGES - _dockerfile_apt_packages()
+    assert not OPEN3D_SYSTEM_PACKAGES - _setup_apt_packages()
 
 
 def _weldcorr(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
