@@ -56,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
     from fake_controller.server import running_in_thread
     from weldcorr.config.cell import load_cell_config
     from weldcorr.service.app import create_app
+    from weldcorr.service.runtime import CellRuntime
     from weldcorr.service.server import serve_in_thread
 
     token = secrets.token_urlsafe(24)
@@ -72,11 +73,17 @@ def run(args: argparse.Namespace) -> int:
                         "variables": {"mode": args.mode}},
             api={"tokens": [{"name": "demo-operator", "token": token, "role": "operator"}]},
             **({"default_part": args.part} if args.part else {}))
-        app = create_app(cfg)
+        # Built before uvicorn, as `weldcorr serve` does: a data folder in use is one line, exit 2.
+        runtime = CellRuntime(cfg)
+        app = create_app(cfg, runtime=runtime)
         try:
             url = stack.enter_context(serve_in_thread(app, "127.0.0.1", args.port))
         except RuntimeError as exc:
+            runtime.close()
             raise InputError(f"the service did not start: {exc}") from None
+        except BaseException:
+            runtime.close()
+            raise
         say(f"fake controller on 127.0.0.1:{fake.port}; service on {url} (data in {data_dir})")
         headers = {"Authorization": f"Bearer {token}"}
         with httpx.Client(base_url=url, headers=headers, timeout=120.0) as http:

@@ -37,7 +37,16 @@ class CellRuntime:
         validate_cell(cfg, load_models=False)  # the models are loaded just below
         self.cfg = cfg
         self.pipelines = {name: pipeline_for(cfg, name) for name in cfg.parts}
-        self.store = Store(cfg.data_dir)
+        self.store = Store(cfg.data_dir)  # holds the data folder (one service per folder)
+        try:
+            self._start(cfg, source)
+        except BaseException:  # a failed start leaves the folder free for the next one
+            if getattr(self, "source", None) is not None and source is None:
+                self.source.close()
+            self.store.close()
+            raise
+
+    def _start(self, cfg: CellConfig, source: CameraSource | None) -> None:
         if self.store.interrupted_sends:
             log.warning("%d send(s) were cut off by a stop; recorded as not sent",
                         self.store.interrupted_sends)

@@ -5,6 +5,7 @@ One file (``<data_dir>/weldcorr.db``, WAL mode, standard library ``sqlite3``); f
 naming who asked, the alignment and capture, what was written and what the controller answered.
 An alignment's ``send_state`` (not_sent, sending, sent, failed) is claimed atomically so that a
 correction is written at most once; a ``sending`` left by a crash is marked failed on start.
+One service per data folder (``weldcorr.service.dirlock``): a second one is refused at start.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from weldcorr.errors import ConfigError
+from weldcorr.service.dirlock import DataDirLock
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS captures (
@@ -76,10 +78,16 @@ class Store:
         self.path = self.data_dir / "weldcorr.db"
         try:
             self.data_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"data_dir: cannot keep the record in {self.data_dir} "
+                              f"({exc.strerror or exc})") from None
+        self._dir_lock = DataDirLock(self.data_dir)  # before anything is read or recovered
+        try:
             (self.data_dir / "captures").mkdir(exist_ok=True)
             (self.data_dir / "previews").mkdir(exist_ok=True)
             self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
         except (OSError, sqlite3.Error) as exc:
+            self._dir_lock.release()
             raise ConfigError(f"data_dir: cannot keep the record in {self.data_dir} "
                               f"({getattr(exc, 'strerror', None) or exc})") from None
         self._lock = threading.Lock()
@@ -93,6 +101,7 @@ class Store:
     def close(self) -> None:
         with self._lock:
             self._db.close()
+        self._dir_lock.release()
 
     def _exec(self, sql: str, args: tuple = ()) -> sqlite3.Cursor:
         with self._lock:

@@ -142,6 +142,36 @@ def test_interrupted_send_is_recorded_as_not_sent_after_restart(tmp_path):
     again.close()
 
 
+def test_one_store_per_data_folder_until_it_is_closed(tmp_path):
+    import os
+
+    from weldcorr.errors import ConfigError
+    from weldcorr.service.store import Store
+
+    first = Store(tmp_path)
+    held = rf"in use by another weldcorr service \(pid {os.getpid()}\)"
+    with pytest.raises(ConfigError, match=held):
+        Store(tmp_path)
+    first.close()
+    again = Store(tmp_path)  # closed: free again
+    again.close()
+
+
+def test_a_failed_start_leaves_the_data_folder_free(tmp_path):
+    from cad.errors import MeshError
+    from weldcorr.config.cell import CellConfig
+    from weldcorr.service.runtime import CellRuntime
+    from weldcorr.service.store import Store
+
+    broken = tmp_path / "broken.stl"
+    broken.write_text("solid nothing\nendsolid nothing\n")
+    cfg = CellConfig.model_validate({"data_dir": str(tmp_path / "data"),
+                                     "parts": {"p": {"model": str(broken)}}})
+    with pytest.raises(MeshError, match="empty mesh"):
+        CellRuntime(cfg)
+    Store(tmp_path / "data").close()  # not held by the failed start
+
+
 def test_generated_token_when_none_is_configured(tmp_path, fake_controller):
     cfg = make_config(tmp_path / "data", fake_controller.port, api={"tokens": []})
     with live_service(cfg) as live:

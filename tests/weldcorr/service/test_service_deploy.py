@@ -134,6 +134,18 @@ def test_serve_command_answers_on_the_port_it_prints(tmp_path):
         token = (tmp_path / "data" / "api-token").read_text().strip()
         st = httpx.get(url + "/status", headers={"Authorization": f"Bearer {token}"}, timeout=10)
         assert st.status_code == 200 and st.json()["controller"]["address"] == "127.0.0.1:7000"
+        # A second service on the same data folder would mark the first one's running send as
+        # failed at its start: it is refused, with one line naming the holder.
+        second = subprocess.run([sys.executable, "-m", "weldcorr", "serve", "--config", str(cfg)],
+                                cwd=tmp_path, capture_output=True, text=True, timeout=120)
+        assert second.returncode == 2, second.stdout + second.stderr
+        assert f"in use by another weldcorr service (pid {proc.pid})" in second.stderr
+        assert "Traceback" not in second.stderr and len(second.stderr.splitlines()) == 1
+        demo = subprocess.run([sys.executable, "-m", "weldcorr", "demo", "--data-dir",
+                               str(tmp_path / "data")], capture_output=True, text=True, timeout=120)
+        assert demo.returncode == 2 and "in use by another weldcorr service" in demo.stderr
+        assert "Traceback" not in demo.stderr, demo.stderr
+        assert httpx.get(url + "/health", timeout=5).status_code == 200  # the first one runs on
     finally:
         proc.send_signal(signal.SIGINT)
         try:
