@@ -82,6 +82,7 @@ class Store:
             raise ConfigError(f"data_dir: cannot keep the record in {self.data_dir} "
                               f"({exc.strerror or exc})") from None
         self._dir_lock = DataDirLock(self.data_dir)  # before anything is read or recovered
+        self._lock = threading.Lock()
         try:
             (self.data_dir / "captures").mkdir(exist_ok=True)
             (self.data_dir / "previews").mkdir(exist_ok=True)
@@ -90,13 +91,18 @@ class Store:
             self._dir_lock.release()
             raise ConfigError(f"data_dir: cannot keep the record in {self.data_dir} "
                               f"({getattr(exc, 'strerror', None) or exc})") from None
-        self._lock = threading.Lock()
-        self._db.row_factory = _row
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=NORMAL")
-        self._db.execute("PRAGMA foreign_keys=ON")
-        self._db.executescript(SCHEMA)
-        self.interrupted_sends = self._recover()
+        try:
+            self._db.row_factory = _row
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=NORMAL")
+            self._db.execute("PRAGMA foreign_keys=ON")
+            self._db.executescript(SCHEMA)
+            self.interrupted_sends = self._recover()
+        except sqlite3.Error as exc:  # not a database, or not ours: leave it as it is
+            self._db.close()
+            self._dir_lock.release()
+            raise ConfigError(f"data_dir: {self.path} cannot be used as the record ({exc}); "
+                              "move it away to start a new record") from None
 
     def close(self) -> None:
         with self._lock:

@@ -157,6 +157,19 @@ def test_one_store_per_data_folder_until_it_is_closed(tmp_path):
     again.close()
 
 
+def test_a_record_that_is_not_a_database_is_one_clear_error_and_kept(tmp_path):
+    from weldcorr.errors import ConfigError
+    from weldcorr.service.store import Store
+
+    junk = b"these are not the bytes of an SQLite database" * 40
+    (tmp_path / "weldcorr.db").write_bytes(junk)
+    with pytest.raises(ConfigError, match="cannot be used as the record .*not a database"):
+        Store(tmp_path)
+    assert (tmp_path / "weldcorr.db").read_bytes() == junk  # nothing lost
+    (tmp_path / "weldcorr.db").unlink()
+    Store(tmp_path).close()  # and the folder is free again
+
+
 def test_a_failed_start_leaves_the_data_folder_free(tmp_path):
     from cad.errors import MeshError
     from weldcorr.config.cell import CellConfig
