@@ -71,11 +71,10 @@ def band_spread(r: np.ndarray, incidence_deg: np.ndarray, floor: float) -> np.nd
     look precise would otherwise be trusted too much): it takes the larger of its own spread
     (from ``MIN_SPARSE_POINTS`` on) and the lower band's, unless it holds ``MIN_BAND_POINTS``
     residuals and starts at or below ``GROWING_FROM_DEG``. Above that, a band is not trusted
-    whatever its count: points paired
-    with a face at grazing incidence that the fit has just moved onto them can look precise
-    (with ``frames.ray_min_frames`` 1, on a ±150 mm tframe 32 points at 82-86 deg showed
-    0.42 mm where the camera's noise is 1.5 mm, and their weight put the part 0.45 mm off with
-    0.07 mm predicted).
+    whatever its count: points paired with a face at grazing incidence that the fit has just
+    moved onto them can look precise (with ``frames.ray_min_frames`` 1, on a ±150 mm tframe 32
+    points at 82-86 deg showed 0.42 mm where the camera's noise is 1.5 mm, and their weight put
+    the part 0.45 mm off with 0.07 mm predicted).
     """
     edges = np.asarray(BAND_EDGES_DEG)
     band = np.clip(np.searchsorted(edges, incidence_deg, side="right") - 1, 0, len(edges) - 2)

@@ -77,15 +77,14 @@ class Store:
         self.data_dir = Path(data_dir)
         self.path = self.data_dir / "weldcorr.db"
         try:
-            self.data_dir.mkdir(parents=True, exist_ok=True)
+            for folder in (self.data_dir / "captures", self.data_dir / "previews"):
+                folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise ConfigError(f"data_dir: cannot keep the record in {self.data_dir} "
                               f"({exc.strerror or exc})") from None
         self._dir_lock = DataDirLock(self.data_dir)  # before anything is read or recovered
         self._lock = threading.Lock()
         try:
-            (self.data_dir / "captures").mkdir(exist_ok=True)
-            (self.data_dir / "previews").mkdir(exist_ok=True)
             self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
         except (OSError, sqlite3.Error) as exc:
             self._dir_lock.release()
