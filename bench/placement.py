@@ -1,22 +1,29 @@
 """Camera placement: how well each camera pose can hold the sample parts (``cad.placement``).
 
 For camera poses around the work area (``cad.camera.default_camera_pose``: azimuth, tilt from
-vertical, 1.1 m from the target unless ``--distance``) and each part turned by a few yaws about
-its nominal placement, the Cramér-Rao bound of the pose from 5 Kinect v2 frames: the 1-sigma
-rotation about the vertical and the 1-sigma displacement of the worst vertex. It is a bound
-(outlines, flying pixels and filters are not in it); on the benchmark's camera the local set's
-errors spread about as wide as the bound. The issue-4 target (rotation <= 0.1 deg on every
-scene) needs 3 sigma below it. Only the table hides the part unless ``--clamps K`` adds, per
-yaw, K toggle clamps as the benchmark's scenes place them (``cad.scene_objects.clamp_for``,
-seeds 0..K-1; the worst is kept). A placement that holds the bound is a candidate, not a
-verdict: check it with ``pose_bench.py --sets local,adversarial --camera AZ,TILT`` (at azimuth
-260, tilt 50 the table-only bound holds, yet a clamp hid the faces that hold the bracket along
-its length, and before the fitness-peak gate corrections up to 10.7 mm off were accepted;
-docs/registration.md).
+vertical, 1.1 m from the target as the default camera stands, unless ``--distance``) and each
+part turned by a few yaws about its nominal placement, the Cramér-Rao bound of the pose from 5
+Kinect v2 frames: the 1-sigma rotation about the vertical and the 1-sigma displacement of the
+worst vertex. It is a bound (outlines, flying pixels and filters are not in it); on the
+benchmark's camera the local set's errors spread about as wide as the bound. The issue-4 target
+(rotation <= 0.1 deg on every scene) needs 3 sigma below it. Only the table hides the part
+unless ``--clamps K`` adds, per yaw, K toggle clamps as the benchmark's scenes place them
+(``cad.scene_objects.clamp_for``, seeds 0..K-1; the worst is kept). A placement that holds the
+bound is a candidate, not a verdict: check it with ``pose_bench.py --sets local,adversarial
+--camera AZ,TILT`` (at azimuth 260, tilt 50 the table-only bound holds, yet a clamp hid the
+faces that hold the bracket along its length, and before the fitness-peak gate corrections up to
+10.7 mm off were accepted; docs/registration.md).
 
     .venv/bin/python bench/placement.py                 # ~1 min
     .venv/bin/python bench/placement.py --tilts 30 --azimuth-step 10
     .venv/bin/python bench/placement.py --clamps 3      # with the scenes' clamps, ~3 min
+    .venv/bin/python bench/placement.py --wide 30 --tilts 30,40,50 --distance 0.8   # ~2 min
+
+``--wide N`` asks the question of the ±150 mm target instead: for N poses per part drawn as
+the benchmark's ±150 mm sets draw them (±150 mm, ±45 deg, one clamp each, a fixed seed), the
+share whose bound misses a third of the target (rotation 0.1 deg, RMS vertex 0.3 mm, worst
+vertex 1 mm). No estimator can accept such a pose in target reliably, so a placement whose
+share is over 5 % cannot meet "95 % in target, the rest refused" however the fit is tuned.
 
 Writes bench/results/placement.json and placement.png and prints the best and the benchmark's
 placements.
@@ -37,6 +44,12 @@ sys.path.insert(0, str(ROOT))
 
 #: The benchmark's camera (cad.camera.default_camera_pose).
 BENCH_AZIMUTH_DEG, BENCH_TILT_DEG = 200.0, 30.0
+
+
+#: The issue-4 targets: rotation (deg), mean vertex error (mm), worst vertex (mm).
+TARGET_DEG, TARGET_MEAN_MM, TARGET_MAX_MM = 0.1, 0.3, 1.0
+#: The share of ±150 mm scenes the issue allows outside the target (refused).
+WIDE_ALLOWED_SHARE = 0.05
 
 
 def holds(row: dict) -> bool:
@@ -87,6 +100,69 @@ def sweep(parts: list[str], azimuths: list[float], tilts: list[float], yaws_deg:
     return rows
 
 
+def wide_sweep(parts: list[str], azimuths: list[float], tilts: list[float], poses: int,
+               frames: int, distance_m: float = 1.1, seed: int = 7) -> list[dict]:
+    """One row per (part, azimuth, tilt): of ``poses`` displacements drawn like the ±150 mm
+    sets' (``cad.scene.random_displacement``: ±150 mm, ±45 deg; one clamp each, seed
+    ``seed``; the same poses for every placement), how many have a bound beyond a third of a
+    target (``beyond``, ``beyond_share``), and the median 1-sigma rotation bound."""
+    from cad.camera import default_camera_pose
+    from cad.mesh import load_mesh
+    from cad.parts import sample_part_path
+    from cad.placement import pose_information
+    from cad.scene import random_displacement
+    from cad.scene_objects import clamp_for, table_meshes
+    from weldcorr.registration.uncertainty import from_covariance
+
+    table = table_meshes()
+    layouts = {}
+    for name in parts:
+        nominal = load_mesh(sample_part_path(name), "mm")
+        rng = np.random.default_rng(seed)
+        moved = []
+        for _ in range(poses):
+            mesh = nominal.copy().apply_transform(random_displacement(rng, 0.15, math.radians(45)))
+            moved.append((mesh, table + clamp_for(mesh, rng)))
+        layouts[name] = moved
+    rows = []
+    for name in parts:
+        for tilt in tilts:
+            for az in azimuths:
+                T = default_camera_pose(tilt_deg=tilt, azimuth_deg=az, distance_m=distance_m)
+                beyond, rot = 0, []
+                for mesh, others in layouts[name]:
+                    info = pose_information(mesh, T, frames=frames, others=others)
+                    u = from_covariance(info.covariance, info.centre_m, mesh.vertices)
+                    rot.append(u.rotation_deg)
+                    beyond += bool(3 * u.rotation_deg > TARGET_DEG
+                                   or 3 * u.vertex_rms_mm > TARGET_MEAN_MM
+                                   or 3 * u.vertex_max_mm > TARGET_MAX_MM)  # NaN/inf: beyond
+                rows.append({"part": name, "azimuth_deg": az, "tilt_deg": tilt,
+                             "distance_m": distance_m, "poses": poses, "beyond": beyond,
+                             "beyond_share": beyond / poses,
+                             "median_rotation_sd_deg": float(np.median(rot))})
+    return rows
+
+
+def report_wide(rows: list[dict]) -> None:
+    """The placements by their share of poses beyond a third of the target, all parts
+    together: the five best and the benchmark camera."""
+    by_place: dict[tuple[float, float], list[dict]] = {}
+    for r in rows:
+        by_place.setdefault((r["tilt_deg"], r["azimuth_deg"]), []).append(r)
+    ranked = sorted(by_place.items(),
+                    key=lambda kv: sum(r["beyond"] for r in kv[1]) / sum(r["poses"] for r in kv[1]))
+    bench = [kv for kv in ranked if kv[0] == (BENCH_TILT_DEG, BENCH_AZIMUTH_DEG)]
+    for label, (tilt, az), mine in [*(("best", k, v) for k, v in ranked[:5]),
+                                    *(("benchmark camera", k, v) for k, v in bench)]:
+        share = sum(r["beyond"] for r in mine) / sum(r["poses"] for r in mine)
+        parts_text = ", ".join(f"{r['part']} {r['beyond']}/{r['poses']}" for r in mine)
+        verdict = "within reach of the bound" if share <= WIDE_ALLOWED_SHARE else "out of reach"
+        sys.stdout.write(f"{label:17s} azimuth {az:5.0f} tilt {tilt:4.0f}: {100 * share:5.1f} % "
+                         f"of poses beyond a third of the target ({parts_text}); the ±150 mm "
+                         f"target is {verdict} there\n")
+
+
 def plot(rows: list[dict], parts: list[str], tilts: list[float], path: Path) -> None:
     import matplotlib
 
@@ -122,6 +198,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="clamp layouts per yaw that may hide the part (0: the table only)")
     ap.add_argument("--distance", type=float, default=1.1,
                     help="camera distance from the work area's centre (m; Kinect v2: 0.5-4.5)")
+    ap.add_argument("--wide", type=int, default=0, metavar="N",
+                    help="judge N ±150 mm / ±45 deg poses per part (one clamp each) against the "
+                    "±150 mm target instead of the yaws")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results"))
     args = ap.parse_args(argv)
     from cad.camera import Intrinsics
@@ -135,9 +214,18 @@ def main(argv: list[str] | None = None) -> int:
     azimuths = list(np.arange(0.0, 360.0, args.azimuth_step))
     if args.clamps < 0:
         ap.error("--clamps must be 0 or more")
+    if args.wide < 0:
+        ap.error("--wide must be 0 or more")
+    out = Path(args.out)
+    if args.wide:
+        rows = wide_sweep(parts, azimuths, tilts, args.wide, args.frames, args.distance)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "placement_wide.json").write_text(json.dumps(rows, indent=1) + "\n")
+        report_wide(rows)
+        sys.stdout.write(f"wrote {out / 'placement_wide.json'}\n")
+        return 0
     rows = sweep(parts, azimuths, tilts, [float(y) for y in args.yaws.split(",")],
                  args.frames, args.clamps, args.distance)
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "placement.json").write_text(json.dumps(rows, indent=1) + "\n")
     plot(rows, parts, tilts, out / "placement.png")

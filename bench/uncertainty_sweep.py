@@ -10,7 +10,9 @@ all it needs; the part-missing, swapped and weak (pipe) scenes are left out (nev
     .venv/bin/python bench/uncertainty_sweep.py RUN1/pose_bench.json RUN2/pose_bench.json \
         --deg 0.08,0.06,0.05,0.04 --mm 0.2,0.15,0.1
 
-Prints one table over all files; ``--json`` prints the rows instead.
+Prints one table over all files, with the issue-4 verdict per pair: the ±50 mm (``local``)
+scenes must all be accepted in target, and of the ±150 mm scenes (``global`` and ``stress``) at
+least 95 % in target with none accepted outside it. ``--json`` prints the rows instead.
 """
 
 from __future__ import annotations
@@ -28,6 +30,9 @@ from weldcorr.config.gates import GatesConfig  # noqa: E402
 _GATES = GatesConfig()
 DEFAULT_DEG, DEFAULT_MM = _GATES.max_uncertainty_deg, _GATES.max_uncertainty_mm
 SKIPPED_SETS = ("weak", "adversarial")
+LOCAL_SETS, WIDE_SETS = ("local",), ("global", "stress")
+#: The issue-4 share of ±150 mm scenes that must be accepted in target (the rest refused).
+WIDE_SHARE = 0.95
 
 
 def _floats(text: str, flag: str) -> list[float]:
@@ -66,17 +71,37 @@ def in_target(s: dict) -> bool:
             and s["rot_deg"] <= TARGET_ROT_DEG)
 
 
+def _counts(rows: list[dict], deg: float, mm: float) -> tuple[int, int, int]:
+    """(scenes, accepted in target, accepted outside the target) under the limits."""
+    keep = [s for s in rows
+            if s["accepted"] and s["sigma_deg"] <= deg and s["sigma_mm"] <= mm]
+    good = sum(map(in_target, keep))
+    return len(rows), good, len(keep) - good
+
+
 def sweep(rows: list[dict], degs: list[float], mms: list[float]) -> list[dict]:
-    """Per (deg, mm) limit pair: accepted, within target, outside target."""
-    accepted = [s for s in rows if s["accepted"]]
+    """Per (deg, mm) limit pair: accepted, within target, outside target, over all scenes and
+    for the ±50 mm and ±150 mm sets, and whether the issue-4 targets hold (``meets_targets``:
+    every ±50 mm scene in target, at least ``WIDE_SHARE`` of the ±150 mm ones, none accepted
+    outside; false where a group has no scenes)."""
+    local = [s for s in rows if s["set"] in LOCAL_SETS]
+    wide = [s for s in rows if s["set"] in WIDE_SETS]
     out = []
     for deg in degs:
         for mm in mms:
-            keep = [s for s in accepted if s["sigma_deg"] <= deg and s["sigma_mm"] <= mm]
-            good = sum(map(in_target, keep))
+            n, good, bad = _counts(rows, deg, mm)
+            n_l, good_l, bad_l = _counts(local, deg, mm)
+            n_w, good_w, bad_w = _counts(wide, deg, mm)
+            share = good_w / n_w if n_w else None
             out.append({"max_uncertainty_deg": deg, "max_uncertainty_mm": mm,
-                        "scenes": len(rows), "accepted": len(keep), "within_target": good,
-                        "outside_target": len(keep) - good})
+                        "scenes": n, "accepted": good + bad, "within_target": good,
+                        "outside_target": bad,
+                        "local_scenes": n_l, "local_within_target": good_l,
+                        "local_outside_target": bad_l,
+                        "wide_scenes": n_w, "wide_within_target": good_w,
+                        "wide_outside_target": bad_w, "wide_share": share,
+                        "meets_targets": bool(n_l and n_w and good_l == n_l and bad_w == 0
+                                              and share >= WIDE_SHARE)})
     return out
 
 
@@ -106,10 +131,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  outside: {s['name']}  mean {s['mean_mm']:.3f} mm  max {s['max_mm']:.3f} mm  "
               f"rot {s['rot_deg']:.3f} deg  | sigma {s['sigma_mm']:.3f} mm "
               f"{s['sigma_deg']:.4f} deg")
-    print(f"{'deg':>6} {'mm':>5} {'accepted':>9} {'in target':>10} {'outside':>8}")
+    print(f"{'deg':>6} {'mm':>5} {'accepted':>9} {'in target':>10} {'outside':>8} "
+          f"{'±50 mm in':>10} {'±150 mm in':>18} {'outside':>8}  targets")
     for r in table:
+        share = "-" if r["wide_share"] is None else f"{100 * r['wide_share']:.1f} %"
         print(f"{r['max_uncertainty_deg']:6.3f} {r['max_uncertainty_mm']:5.2f} "
-              f"{r['accepted']:9d} {r['within_target']:10d} {r['outside_target']:8d}")
+              f"{r['accepted']:9d} {r['within_target']:10d} {r['outside_target']:8d} "
+              f"{r['local_within_target']:>4d} / {r['local_scenes']:<3d} "
+              f"{r['wide_within_target']:>4d} / {r['wide_scenes']:<3d} {share:>7} "
+              f"{r['wide_outside_target']:8d}  {'met' if r['meets_targets'] else 'not met'}")
     return 0
 
 
