@@ -1,7 +1,7 @@
 """Camera placement: how well each camera pose can hold the sample parts (``cad.placement``).
 
 For camera poses around the work area (``cad.camera.default_camera_pose``: azimuth, tilt from
-vertical, 1.1 m from the target as the default camera stands, unless ``--distance``) and each
+vertical, 0.8 m from the target as the default camera stands, unless ``--distance``) and each
 part turned by a few yaws about its nominal placement, the Cramér-Rao bound of the pose from 5
 Kinect v2 frames: the 1-sigma rotation about the vertical and the 1-sigma displacement of the
 worst vertex. It is a bound (outlines, flying pixels and filters are not in it); on the
@@ -17,7 +17,7 @@ faces that hold the bracket along its length, and before the fitness-peak gate c
     .venv/bin/python bench/placement.py                 # ~1 min
     .venv/bin/python bench/placement.py --tilts 30 --azimuth-step 10
     .venv/bin/python bench/placement.py --clamps 3      # with the scenes' clamps, ~3 min
-    .venv/bin/python bench/placement.py --wide 30 --tilts 30,40,50 --distance 0.8   # ~2 min
+    .venv/bin/python bench/placement.py --wide 30 --tilts 30,40,50    # ~2 min
 
 ``--wide N`` asks the question of the ±150 mm target instead: for N poses per part drawn as
 the benchmark's ±150 mm sets draw them (±150 mm, ±45 deg, one clamp each, a fixed seed), the
@@ -42,8 +42,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-#: The benchmark's camera (cad.camera.default_camera_pose).
-BENCH_AZIMUTH_DEG, BENCH_TILT_DEG = 200.0, 30.0
+#: The benchmark's camera (cad.camera.default_camera_pose; until 2026-12-18 200, 30 at 1.1 m).
+BENCH_AZIMUTH_DEG, BENCH_TILT_DEG = 40.0, 40.0
 
 
 #: The issue-4 targets: rotation (deg), mean vertex error (mm), worst vertex (mm).
@@ -59,7 +59,7 @@ def holds(row: dict) -> bool:
 
 
 def sweep(parts: list[str], azimuths: list[float], tilts: list[float], yaws_deg: list[float],
-          frames: int, clamps: int = 0, distance_m: float = 1.1) -> list[dict]:
+          frames: int, clamps: int = 0, distance_m: float = 0.8) -> list[dict]:
     """One row per (part, azimuth, tilt): the worst over the part's yaws (and, with
     ``clamps``, over that many clamp layouts per yaw) of each figure."""
     from cad.camera import WORK_AREA_CENTER_M, default_camera_pose
@@ -101,7 +101,7 @@ def sweep(parts: list[str], azimuths: list[float], tilts: list[float], yaws_deg:
 
 
 def wide_sweep(parts: list[str], azimuths: list[float], tilts: list[float], poses: int,
-               frames: int, distance_m: float = 1.1, seed: int = 7) -> list[dict]:
+               frames: int, distance_m: float = 0.8, seed: int = 7) -> list[dict]:
     """One row per (part, azimuth, tilt): of ``poses`` displacements drawn like the ±150 mm
     sets' (``cad.scene.random_displacement``: ±150 mm, ±45 deg; one clamp each, seed
     ``seed``; the same poses for every placement), how many have a bound beyond a third of a
@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--clamps", type=int, default=0,
                     help="clamp layouts per yaw that may hide the part (0: the table only)")
-    ap.add_argument("--distance", type=float, default=1.1,
+    ap.add_argument("--distance", type=float, default=0.8,
                     help="camera distance from the work area's centre (m; Kinect v2: 0.5-4.5)")
     ap.add_argument("--wide", type=int, default=0, metavar="N",
                     help="judge N ±150 mm / ±45 deg poses per part (one clamp each) against the "

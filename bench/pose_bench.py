@@ -103,7 +103,7 @@ def scene_specs(quick: bool, seed: int) -> list[dict]:
 #: Registration settings to override (``--registration '{"surface_refine": false}'``).
 REGISTRATION_OVERRIDES: dict = {}
 #: ``--camera AZIMUTH,TILT[,DISTANCE]``: the scenes' camera (cad.camera.default_camera_pose
-#: keywords); empty = the benchmark's camera (azimuth 200 deg, 30 deg from vertical, 1.1 m).
+#: keywords); empty = the benchmark's camera (azimuth 40 deg, 40 deg from vertical, 0.8 m).
 CAMERA: dict = {}
 #: Any pipeline settings to override, nested (``--pipeline '{"frames": {"min_valid_frames": 2}}'``).
 PIPELINE_OVERRIDES: dict = {}
@@ -477,7 +477,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="JSON object of pipeline settings to override (nested), for experiments")
     ap.add_argument("--camera", default="", metavar="AZIMUTH,TILT[,DISTANCE]",
                     help="place the scenes' camera elsewhere (degrees, degrees, metres from the "
-                    "work area's centre; default 200,30,1.1, the benchmark's); see "
+                    "work area's centre; default 40,40,0.8, the benchmark's); see "
                     "bench/placement.py")
     args = ap.parse_args(argv)
     if args.camera:

@@ -154,14 +154,16 @@ def look_at(eye_m: np.ndarray, target_m: np.ndarray) -> np.ndarray:
 
 
 def default_camera_pose(target_m: tuple[float, float, float] = (0.8, 0.0, 0.05),
-                        distance_m: float = 1.1, tilt_deg: float = 30.0,
-                        azimuth_deg: float = 200.0) -> np.ndarray:
+                        distance_m: float = 0.8, tilt_deg: float = 40.0,
+                        azimuth_deg: float = 40.0) -> np.ndarray:
     """T_base_camera of a camera above the table looking down at the work area.
 
     The camera is ``distance_m`` from ``target_m`` (base frame, metres), its optical axis
     ``tilt_deg`` from vertical, seen from the horizontal direction ``azimuth_deg`` (about z,
-    from +x). The default looks from the robot's side, slightly skewed, so vertical faces
-    of a part are visible.
+    from +x). The default stands on the far side of the work area from the robot: of the
+    placements ``bench/placement.py --wide`` compares, one of the two where a Kinect v2's
+    pixels hold the sample parts best over ±150 mm / ±45 deg. Until 2026-12-18 it was 1.1 m,
+    30 deg, azimuth 200 deg (the robot's side).
     """
     t, a = math.radians(tilt_deg), math.radians(azimuth_deg)
     target = np.asarray(target_m, float)

@@ -138,7 +138,7 @@ def test_visible_samples_agree_with_rendered_depth():
     view = T[:3, 3] - pts
     cos = np.einsum("ij,ij->i", nrm, view / np.linalg.norm(view, axis=1, keepdims=True))
     assert np.all(cos > np.cos(np.radians(80.0)) - 1e-9)  # nothing seen edge-on
-    # every visible sample has rendered surface next to it (pixel footprint ~3 mm at 1.1 m,
+    # every visible sample has rendered surface next to it (pixel footprint ~2-3 mm at 0.8 m,
     # stretched by 1/cos on oblique faces)
     assert np.max(d[cos > 0.5]) < 0.004
     assert np.percentile(d, 99) < 0.012

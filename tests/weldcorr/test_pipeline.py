@@ -201,17 +201,18 @@ def test_ray_refinement_inputs_can_be_chosen(scene, aligned):
 
 
 def test_pixels_with_fewer_returns_can_join_only_the_ray_step(scene, aligned):
-    """With ``frames.ray_min_frames`` 1, pixels with 1-2 of 5 returns (grazing faces) stay out
-    of the median cloud every other stage uses, but the ray step fits them, weighed by their
-    returns: the same filtered cloud, more information (a smaller uncertainty), and still an
-    accurate fit."""
-    part, default, _ = aligned
-    sparse = run_alignment(part, scene.frames, scene.T_base_camera,
-                           PipelineConfig.model_validate({"frames": {"ray_min_frames": 1}}))
-    np.testing.assert_array_equal(default.scene_points, sparse.scene_points)
-    assert sparse.uncertainty.vertex_rms_mm < default.uncertainty.vertex_rms_mm
-    assert not np.array_equal(default.correction, sparse.correction)
-    for result in (default, sparse):
+    """With ``frames.ray_min_frames`` 1 (the default), pixels with 1-2 of 5 returns (grazing
+    faces) stay out of the median cloud every other stage uses, but the ray step fits them,
+    weighed by their returns: against 3 (only the pixels of that cloud), the same filtered
+    cloud, more information (a smaller uncertainty), and still an accurate fit."""
+    part, sparse, _ = aligned
+    assert PipelineConfig().frames.ray_min_frames == 1
+    dense = run_alignment(part, scene.frames, scene.T_base_camera,
+                          PipelineConfig.model_validate({"frames": {"ray_min_frames": 3}}))
+    np.testing.assert_array_equal(dense.scene_points, sparse.scene_points)
+    assert sparse.uncertainty.vertex_rms_mm < dense.uncertainty.vertex_rms_mm
+    assert not np.array_equal(dense.correction, sparse.correction)
+    for result in (dense, sparse):
         assert result.accepted, result.reasons
         assert vertex_errors_mm(part, result.correction, scene.C_true).max() < 2.0
 

@@ -17,12 +17,12 @@ from weldcorr.config.pipeline import PipelineConfig
 from weldcorr.pipeline import PartModel, run_alignment
 from weldcorr.registration.geometry import rotation_from_vector
 
-#: A bracket turned -40 degrees on its table and slid -130 / 120 mm: on a level table the local
-#: ICP does not reach it and the planar search's first start does. Scene seed 4246 holds it to
-#: 0.12 mm predicted, well inside the uncertainty gate (seed 4242 sat at 0.19-0.22 mm: turned
-#: by 90 or 180 degrees its fit ended 0.2 mm elsewhere along the weakly held direction, over
-#: the 0.2 mm limit).
-YAW_RAD, SHIFT_M = np.radians(-40.0), (-0.13, 0.12)
+#: A bracket turned 42 degrees on its table and slid -140 / -140 mm: on a level table, seen by
+#: the default camera, the local ICP does not reach it and the planar search's first start does
+#: (0.06 mm; predicted 0.069 mm / 0.026 deg, inside the uncertainty gate). Until 2026-12-18 the
+#: default camera stood at azimuth 200, 30 deg from vertical, 1.1 m, and the pose was -40 deg,
+#: -130 / 120 mm; from today's camera the local ICP finds that one by itself.
+YAW_RAD, SHIFT_M = np.radians(42.0), (-0.14, -0.14)
 
 
 @pytest.fixture(scope="module")

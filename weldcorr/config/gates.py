@@ -45,7 +45,7 @@ class GatesConfig(BaseModel):
         "rays; see weldcorr/registration/uncertainty.py)",
     )
     max_uncertainty_deg: float = Field(
-        default=0.08, gt=0.0,
+        default=0.04, gt=0.0,
         description="largest predicted standard error of the correction's rotation (1 sigma, "
         "about the worst-held axis)",
     )

@@ -43,8 +43,8 @@ class FramesConfig(BaseModel):
         description="a frame's depth further from the pixel's median is left out of the mean",
     )
     ray_min_frames: int = Field(
-        default=3, ge=1, description="returns a pixel needs to join the ray refinement alone "
-        "(organized frames, measured = mean; capped at min_valid_frames, so the default adds "
+        default=1, ge=1, description="returns a pixel needs to join the ray refinement alone "
+        "(organized frames, measured = mean; capped at min_valid_frames, which then adds "
         "none): pixels with fewer than min_valid_frames join only that step, each point "
         "weighed by the frames it averages",
     )
