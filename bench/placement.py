@@ -41,13 +41,11 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+from pose_bench import TARGET_MAX_MM, TARGET_MEAN_MM, TARGET_ROT_DEG  # noqa: E402
 
 #: The benchmark's camera (cad.camera.default_camera_pose; until 2026-12-18 200, 30 at 1.1 m).
 BENCH_AZIMUTH_DEG, BENCH_TILT_DEG = 40.0, 40.0
-
-
-#: The issue-4 targets: rotation (deg), mean vertex error (mm), worst vertex (mm).
-TARGET_DEG, TARGET_MEAN_MM, TARGET_MAX_MM = 0.1, 0.3, 1.0
 #: The share of ±150 mm scenes the issue allows outside the target (refused).
 WIDE_ALLOWED_SHARE = 0.05
 
@@ -55,7 +53,7 @@ WIDE_ALLOWED_SHARE = 0.05
 def holds(row: dict) -> bool:
     """The bound allows the issue-4 target at 3 sigma: rotation 0.1 deg, worst vertex 1 mm
     (every direction held)."""
-    return 3 * row["yaw_sd_deg"] <= 0.1 and 3 * row["vertex_sd_mm"] <= 1.0
+    return 3 * row["yaw_sd_deg"] <= TARGET_ROT_DEG and 3 * row["vertex_sd_mm"] <= TARGET_MAX_MM
 
 
 def sweep(parts: list[str], azimuths: list[float], tilts: list[float], yaws_deg: list[float],
@@ -134,9 +132,10 @@ def wide_sweep(parts: list[str], azimuths: list[float], tilts: list[float], pose
                     info = pose_information(mesh, T, frames=frames, others=others)
                     u = from_covariance(info.covariance, info.centre_m, mesh.vertices)
                     rot.append(u.rotation_deg)
-                    beyond += bool(3 * u.rotation_deg > TARGET_DEG
-                                   or 3 * u.vertex_rms_mm > TARGET_MEAN_MM
-                                   or 3 * u.vertex_max_mm > TARGET_MAX_MM)  # NaN/inf: beyond
+                    held = (3 * u.rotation_deg <= TARGET_ROT_DEG  # NaN or inf: not held
+                            and 3 * u.vertex_rms_mm <= TARGET_MEAN_MM
+                            and 3 * u.vertex_max_mm <= TARGET_MAX_MM)
+                    beyond += not held
                 rows.append({"part": name, "azimuth_deg": az, "tilt_deg": tilt,
                              "distance_m": distance_m, "poses": poses, "beyond": beyond,
                              "beyond_share": beyond / poses,

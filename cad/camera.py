@@ -161,7 +161,7 @@ def default_camera_pose(target_m: tuple[float, float, float] = (0.8, 0.0, 0.05),
     The camera is ``distance_m`` from ``target_m`` (base frame, metres), its optical axis
     ``tilt_deg`` from vertical, seen from the horizontal direction ``azimuth_deg`` (about z,
     from +x). The default stands on the far side of the work area from the robot: of the
-    placements ``bench/placement.py --wide`` compares, one of the two where a Kinect v2's
+    placements ``bench/placement.py --wide`` compares, one of the three where a Kinect v2's
     pixels hold the sample parts best over ±150 mm / ±45 deg. Until 2026-12-18 it was 1.1 m,
     30 deg, azimuth 200 deg (the robot's side).
     """
