@@ -287,7 +287,7 @@ def test_kinect_preset_frame_of_a_scene_is_plausible():
     noisy = DepthCamera(K, NoiseModel.kinect_v2()).render(meshes, T, np.random.default_rng(0))
     valid_clean = np.isfinite(clean[..., 2])
     valid = np.isfinite(noisy[..., 2])
-    assert valid_clean.mean() > 0.75  # table and floor fill most of the view (rest: > 4.5 m)
+    assert valid_clean.mean() > 0.75  # table and floor fill most of the view (rest: nothing)
     assert 0.9 * valid_clean.mean() < valid.mean() < valid_clean.mean()  # some dropouts
     err = np.abs(noisy[..., 2] - clean[..., 2])[valid & valid_clean]
     assert 0.5e-3 < np.median(err) < 2.5e-3  # ~1-2 mm at 1-1.5 m
