@@ -149,12 +149,11 @@ def report_wide(rows: list[dict]) -> None:
     by_place: dict[tuple[float, float], list[dict]] = {}
     for r in rows:
         by_place.setdefault((r["tilt_deg"], r["azimuth_deg"]), []).append(r)
-    ranked = sorted(by_place.items(),
-                    key=lambda kv: sum(r["beyond"] for r in kv[1]) / sum(r["poses"] for r in kv[1]))
-    bench = [kv for kv in ranked if kv[0] == (BENCH_TILT_DEG, BENCH_AZIMUTH_DEG)]
-    for label, (tilt, az), mine in [*(("best", k, v) for k, v in ranked[:5]),
-                                    *(("benchmark camera", k, v) for k, v in bench)]:
-        share = sum(r["beyond"] for r in mine) / sum(r["poses"] for r in mine)
+    ranked = sorted(((sum(r["beyond"] for r in mine) / sum(r["poses"] for r in mine), place, mine)
+                     for place, mine in by_place.items()), key=lambda item: item[0])
+    bench = [item for item in ranked if item[1] == (BENCH_TILT_DEG, BENCH_AZIMUTH_DEG)]
+    for label, (share, (tilt, az), mine) in [*(("best", item) for item in ranked[:5]),
+                                             *(("benchmark camera", item) for item in bench)]:
         parts_text = ", ".join(f"{r['part']} {r['beyond']}/{r['poses']}" for r in mine)
         verdict = "within reach of the bound" if share <= WIDE_ALLOWED_SHARE else "out of reach"
         sys.stdout.write(f"{label:17s} azimuth {az:5.0f} tilt {tilt:4.0f}: {100 * share:5.1f} % "
