@@ -128,3 +128,37 @@ def test_a_fit_slid_along_the_part_is_refused(tmp_path):
         "gates": {"max_free_space": 1.0}})
     unguarded, err_unguarded = run(bare)
     assert unguarded.accepted and err_unguarded > 2e-3, (err_unguarded, unguarded.reasons)
+
+
+#: A ±150 mm scene from the benchmark's camera (seed-1 global bracket 018): a clamp stands in
+#: front of a patch of the part.
+C_SHADOWED = np.array([[0.7337792054322958, 0.6793880170235185, 0.0, 0.33139139431301545],
+                       [-0.6793880170235185, 0.7337792054322958, 0.0, 0.520325485702446],
+                       [0.0, 0.0, 1.0, 0.00035800824833619226],
+                       [0.0, 0.0, 0.0, 1.0]])
+
+
+def test_a_clamps_shadow_does_not_flatten_the_peak_of_a_held_fit(tmp_path):
+    """The fit is right (0.04 mm), yet counted with the samples in the clamp's shadow a 4 mm
+    probe along the length leaves fitness unchanged: the probe slides shadowed samples out
+    into the light as fast as it slides others off the part's edges. The probes leave out the
+    samples a scene point stands in front of, and then every probe lowers fitness."""
+    from cad.scene import load_scene, write_scene
+
+    scene = load_scene(write_scene(tmp_path / "s", part="bracket", C=C_SHADOWED, n_frames=5,
+                                   seed=1018))
+    part = PartModel.load(scene.model_path)
+
+    def run(config: PipelineConfig):
+        result = run_alignment(part, scene.frames, scene.T_base_camera, config)
+        return result, float(vertex_errors(part.vertices, C_SHADOWED, result.correction).max())
+
+    wide = {"filters": {"roi": {"margin_m": 0.22}}, "gates": {"max_translation_mm": 220.0}}
+    result, err = run(PipelineConfig.model_validate(wide))
+    assert result.accepted and err < 0.3e-3, (err, result.reasons)
+    assert result.peak.hidden > 20 and result.peak.gain < -0.005, result.peak
+    counted = PipelineConfig.model_validate({**wide, "registration": {"peak_hidden_margin_m": 0.0}})
+    flat, err_flat = run(counted)
+    assert flat.peak.hidden == 0 and flat.peak.gain > -0.001, flat.peak
+    assert not flat.accepted and any("not a peak of fitness" in r for r in flat.reasons)
+    assert err_flat < 0.3e-3  # the same right fit, refused only by the probes

@@ -197,6 +197,17 @@ class RegistrationConfig(BaseModel):
         "points move each step (RMS; weldcorr/registration/peak.py); the gates refuse it "
         "unless every probe lowers fitness by gates.min_fitness_drop (empty: no probes)",
     )
+    peak_hidden_margin_m: float = Field(
+        default=0.01, ge=0.0, le=0.5,
+        description="the probes leave out the model samples a scene point lies in front of "
+        "by more than this (a clamp's shadow: the camera could not measure them; 0 = count "
+        "them all)",
+    )
+    peak_hidden_resolution_rad: float = Field(
+        default=0.004, gt=0.0, le=0.1,
+        description="width of the direction bins of that test (0.004 rad: 3 mm at 0.8 m, about "
+        "two Kinect v2 pixels)",
+    )
     peak_directions: int = Field(
         default=2, ge=0, le=6, description="how many of the weakest eigen-directions are probed"
     )

@@ -22,7 +22,7 @@ from weldcorr.registration.rays import information_along_rays, refine_along_rays
 from weldcorr.registration.result import Constraint, FitnessPeak, RegistrationResult
 from weldcorr.registration.surface import MeshSurface, refine_to_surface
 from weldcorr.registration.uncertainty import Uncertainty, from_information
-from weldcorr.registration.visibility import visible_mask
+from weldcorr.registration.visibility import hidden_mask, visible_mask
 
 log = logging.getLogger(__name__)
 
@@ -208,15 +208,34 @@ def _finish(fit: LocalFit, P, N, tree, cfg, method, used_global, timings,
     _, _, inliers, _ = fitness_rmse(P[facing], N[facing], tree, T, cfg.fitness_tolerance_m)
     constraint = constraint_of_fit(P[facing], N[facing], T, inliers, cfg.weak_constraint)
 
-    def fitness_at(T_probe: np.ndarray) -> float:  # the same figure as above, at another pose
-        return _fitness_of(T_probe, P, N, tree, cfg, viewpoint)
+    probed, hidden = _probed(P, seen, T, tree, cfg, viewpoint)
 
-    peak = fitness_peak(fitness_at, T, fitness, constraint, transform(T, P[seen]),
+    def fitness_at(T_probe: np.ndarray) -> float:  # the probed samples' inlier share at a pose
+        return inlier_share(probed, tree, T_probe, cfg.fitness_tolerance_m)
+
+    peak = fitness_peak(fitness_at, T, fitness_at(T), constraint, transform(T, P[seen]),
                         cfg.peak_steps_m, cfg.peak_directions)
+    peak = dataclasses.replace(peak, hidden=hidden)
     timings = dict(timings, quality=(time.perf_counter() - t0) * 1e3)
     return RegistrationResult(T, fitness, rmse, constraint, method, fit.iterations, used_global,
                               timings, fit.converged, centre, peak,
                               uncertainty or Uncertainty.not_checked())
+
+
+def _probed(P, seen, T, tree, cfg: RegistrationConfig, viewpoint) -> tuple[np.ndarray, int]:
+    """The model samples (model frame) the fitness-peak probes count, and how many counted
+    samples they leave out: those the camera could not measure at the fit because a scene
+    point (a clamp, another part) lies in front of them (``cfg.peak_hidden_margin_m``). Such a
+    sample turns into an inlier as a probe slides it out of the occluder's shadow, and that
+    gain would flatten the peak of a fit the data hold (see weldcorr/registration/peak.py)."""
+    counted = P[seen]
+    if viewpoint is None or cfg.peak_hidden_margin_m <= 0.0 or not len(tree) or not len(counted):
+        return counted, 0
+    hidden = hidden_mask(transform(T, counted), tree.data, viewpoint,
+                         cfg.peak_hidden_resolution_rad, cfg.peak_hidden_margin_m)
+    if np.count_nonzero(~hidden) < 10:  # nearly all hidden: the figure would mean nothing
+        return counted, 0
+    return counted[~hidden], int(np.count_nonzero(hidden))
 
 
 def _fitness_of(T: np.ndarray, P, N, tree, cfg: RegistrationConfig, viewpoint) -> float:

@@ -11,6 +11,14 @@ along it with every other gate passed, and fitness rises when the part is moved 
 information matrix (``Constraint``), both ways, far enough that the model's points move by each
 step (RMS), and reports the largest fitness gain. Cheap: one nearest-neighbour query per probe,
 no refit.
+
+The probes count only the model samples the camera could measure at the fit: ``align`` leaves
+out those a scene point stands in front of (``visibility.hidden_mask``: a clamp's shadow) and
+moves the same samples with every probe. Counted, the shadowed samples are misses at the fit
+and turn into inliers as a probe slides them out into the light; along a part's length that
+gain can match what the probe loses at the part's edges, and a fit the data hold then looks
+flat. (Seen from the benchmark's camera, azimuth 40°, 40° from vertical: 9 correct brackets
+in 480 ±150 mm scenes were refused so.)
 """
 
 from __future__ import annotations

@@ -62,16 +62,19 @@ class Constraint:
 class FitnessPeak:
     """The largest fitness gain of the probes (negative: the fit is a peak of fitness).
 
-    ``gain``: fitness at the best probe minus fitness at the fit (share of model points, NaN
-    when it could not be probed); ``step_m``: that probe's signed step (metres: how far it moved
-    the model's points, RMS); ``direction``: the probed direction's name; ``checked``:
-    False when probing was switched off (the gate then leaves it out).
+    ``gain``: fitness at the best probe minus fitness at the fit (share of the probed model
+    points, NaN when it could not be probed); ``step_m``: that probe's signed step (metres: how
+    far it moved the model's points, RMS); ``direction``: the probed direction's name;
+    ``checked``: False when probing was switched off (the gate then leaves it out);
+    ``hidden``: counted model points the probes left out, because a scene point lies in front
+    of them at the fit.
     """
 
     gain: float
     step_m: float
     direction: str
     checked: bool = True
+    hidden: int = 0
 
     @classmethod
     def unknown(cls) -> FitnessPeak:
@@ -84,13 +87,13 @@ class FitnessPeak:
         return cls(float("nan"), float("nan"), "not checked", checked=False)
 
     def as_json(self) -> dict:
-        """``{"gain", "step_mm", "direction"}`` with non-finite figures as None."""
+        """``{"gain", "step_mm", "direction", "hidden"}`` with non-finite figures as None."""
         def num(x: float) -> float | None:
             return float(x) if np.isfinite(x) else None
 
         step = num(self.step_m)
         return {"gain": num(self.gain), "step_mm": None if step is None else step * 1e3,
-                "direction": self.direction}
+                "direction": self.direction, "hidden": self.hidden}
 
 
 @dataclass(frozen=True)

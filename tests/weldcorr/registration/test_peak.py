@@ -94,7 +94,7 @@ def test_unknown_when_the_fit_is_not_finite(bar):
     assert peak.checked and np.isnan(peak.gain)
     assert np.isnan(fitness_peak(lambda T: 0.9, np.eye(4), 0.9, Constraint.unknown(), P,
                                  (0.004,), 2).gain)
-    assert peak.as_json() == {"gain": None, "step_mm": None, "direction": "unknown"}
+    assert peak.as_json() == {"gain": None, "step_mm": None, "direction": "unknown", "hidden": 0}
 
 
 def test_steps_must_be_positive():
