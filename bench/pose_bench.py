@@ -204,7 +204,7 @@ def run_simulated(spec: dict, scenes_dir: Path, min_constraint: float | None = N
         "constraint_min": float(min(res.constraint)) if res.constraint else float("nan"),
         "constraint": [float(v) for v in res.constraint],
         "weak": list(getattr(res, "weak", [])),
-        "peak_gain": float(res.peak.gain),
+        "peak_gain": float(res.peak.gain), "peak_hidden": int(res.peak.hidden),
         "sigma_mm": float(res.uncertainty.vertex_rms_mm),
         "sigma_max_mm": float(res.uncertainty.vertex_max_mm),
         "sigma_deg": float(res.uncertainty.rotation_deg),

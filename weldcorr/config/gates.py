@@ -39,10 +39,11 @@ class GatesConfig(BaseModel):
         "weldcorr/registration/peak.py; 0.001 is 3 of 3000 model samples)",
     )
     max_uncertainty_mm: float = Field(
-        default=0.2, gt=0.0,
+        default=0.14, gt=0.0,
         description="largest predicted standard error of the correction, RMS over the part's "
         "vertices (1 sigma, from the information the measured points carry along the camera's "
-        "rays; see weldcorr/registration/uncertainty.py)",
+        "rays; see weldcorr/registration/uncertainty.py; 0.14 mm is the 0.3 mm target over "
+        "2.1, docs/registration.md)",
     )
     max_uncertainty_deg: float = Field(
         default=0.04, gt=0.0,
