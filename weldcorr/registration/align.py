@@ -202,40 +202,44 @@ def _finish(fit: LocalFit, P, N, tree, cfg, method, used_global, timings,
                                   FitnessPeak.unknown(), Uncertainty.unknown())
     # A surface turned away (or seen too obliquely to return light) cannot count against the fit.
     seen = _counted(P, N, T, viewpoint, cfg.fitness_max_incidence_deg)
-    fitness, rmse, _, _ = fitness_rmse(P[seen], N[seen], tree, T, cfg.fitness_tolerance_m)
+    fitness, rmse, seen_inliers, _ = fitness_rmse(P[seen], N[seen], tree, T,
+                                                  cfg.fitness_tolerance_m)
     # The constraint counts every matched model point that faces the camera, however obliquely.
     facing = _counted(P, N, T, viewpoint)
     _, _, inliers, _ = fitness_rmse(P[facing], N[facing], tree, T, cfg.fitness_tolerance_m)
     constraint = constraint_of_fit(P[facing], N[facing], T, inliers, cfg.weak_constraint)
 
-    probed, hidden = _probed(P, seen, T, tree, cfg, viewpoint)
+    moved = transform(T, P[seen])
+    keep = _probed(moved, tree, cfg, viewpoint)
+    probed = P[seen][keep]
 
     def fitness_at(T_probe: np.ndarray) -> float:  # the probed samples' inlier share at a pose
         return inlier_share(probed, tree, T_probe, cfg.fitness_tolerance_m)
 
-    peak = fitness_peak(fitness_at, T, fitness_at(T), constraint, transform(T, P[seen]),
-                        cfg.peak_steps_m, cfg.peak_directions)
-    peak = dataclasses.replace(peak, hidden=hidden)
+    at_fit = float(np.mean(seen_inliers[keep])) if len(probed) else 0.0  # == fitness_at(T)
+    peak = fitness_peak(fitness_at, T, at_fit, constraint, moved, cfg.peak_steps_m,
+                        cfg.peak_directions)
+    peak = dataclasses.replace(peak, hidden=int(np.count_nonzero(~keep)))
     timings = dict(timings, quality=(time.perf_counter() - t0) * 1e3)
     return RegistrationResult(T, fitness, rmse, constraint, method, fit.iterations, used_global,
                               timings, fit.converged, centre, peak,
                               uncertainty or Uncertainty.not_checked())
 
 
-def _probed(P, seen, T, tree, cfg: RegistrationConfig, viewpoint) -> tuple[np.ndarray, int]:
-    """The model samples (model frame) the fitness-peak probes count, and how many counted
-    samples they leave out: those the camera could not measure at the fit because a scene
-    point (a clamp, another part) lies in front of them (``cfg.peak_hidden_margin_m``). Such a
-    sample turns into an inlier as a probe slides it out of the occluder's shadow, and that
-    gain would flatten the peak of a fit the data hold (see weldcorr/registration/peak.py)."""
-    counted = P[seen]
-    if viewpoint is None or cfg.peak_hidden_margin_m <= 0.0 or not len(tree) or not len(counted):
-        return counted, 0
-    hidden = hidden_mask(transform(T, counted), tree.data, viewpoint,
-                         cfg.peak_hidden_resolution_rad, cfg.peak_hidden_margin_m)
+def _probed(moved, tree, cfg: RegistrationConfig, viewpoint) -> np.ndarray:
+    """Which counted model samples (``moved``: at the fit, base frame) the fitness-peak probes
+    count: all but those the camera could not measure at the fit because a scene point (a
+    clamp, another part) lies in front of them (``cfg.peak_hidden_margin_m``). Such a sample
+    turns into an inlier as a probe slides it out of the occluder's shadow, and that gain would
+    flatten the peak of a fit the data hold (see weldcorr/registration/peak.py)."""
+    keep = np.ones(len(moved), dtype=bool)
+    if viewpoint is None or cfg.peak_hidden_margin_m <= 0.0 or not len(tree) or not len(moved):
+        return keep
+    hidden = hidden_mask(moved, tree.data, viewpoint, cfg.peak_hidden_resolution_rad,
+                         cfg.peak_hidden_margin_m)
     if np.count_nonzero(~hidden) < 10:  # nearly all hidden: the figure would mean nothing
-        return counted, 0
-    return counted[~hidden], int(np.count_nonzero(hidden))
+        return keep
+    return ~hidden
 
 
 def _fitness_of(T: np.ndarray, P, N, tree, cfg: RegistrationConfig, viewpoint) -> float:
