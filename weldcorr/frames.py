@@ -268,6 +268,10 @@ def consistent_mean(frames: Sequence[np.ndarray], median: np.ndarray,
     return out
 
 
+#: (row, column) steps to the 4-neighbours, in the order ``nearest_neighbours`` returns them.
+NEIGHBOUR_OFFSETS = ((-1, 0), (1, 0), (0, -1), (0, 1))
+
+
 def nearest_neighbours(frames: Sequence[np.ndarray], pixels: np.ndarray) -> np.ndarray:
     """(K, 4, 3): for each flat pixel index of organized frames (H, W, 3; camera coordinates,
     metres), its 4-neighbours (up, down, left, right) as the frame point nearest the camera
@@ -282,7 +286,7 @@ def nearest_neighbours(frames: Sequence[np.ndarray], pixels: np.ndarray) -> np.n
     flat = [np.asarray(f, dtype=np.float32).reshape(-1, 3) for f in frames]
     depth = [f[:, 2] for f in flat]  # along one ray the nearest return has the least z
     out = np.full((len(idx), 4, 3), np.nan, dtype=np.float32)
-    for j, (dy, dx) in enumerate(((-1, 0), (1, 0), (0, -1), (0, 1))):
+    for j, (dy, dx) in enumerate(NEIGHBOUR_OFFSETS):
         rr, cc = rows + dy, cols + dx
         inside = np.flatnonzero((rr >= 0) & (rr < H) & (cc >= 0) & (cc < W))
         nb = rr[inside] * W + cc[inside]
@@ -294,6 +298,23 @@ def nearest_neighbours(frames: Sequence[np.ndarray], pixels: np.ndarray) -> np.n
         for f, pts in enumerate(flat):
             sel = np.flatnonzero(best == f)
             out[inside[sel], j] = pts[nb[sel]]
+    return out
+
+
+def neighbour_rays(shape: tuple[int, int], pixels: np.ndarray, fx: float, fy: float,
+                   cx: float, cy: float) -> np.ndarray:
+    """(K, 4, 3): the unit rays (camera coordinates) of the 4-neighbours of each flat pixel
+    index of an H x W image (``shape``), in the order of ``nearest_neighbours``; NaN off the
+    image. Pinhole intrinsics in pixels."""
+    H, W = shape
+    rows, cols = np.divmod(np.asarray(pixels, dtype=np.intp), W)
+    out = np.full((len(rows), 4, 3), np.nan)
+    for j, (dy, dx) in enumerate(NEIGHBOUR_OFFSETS):
+        rr, cc = rows + dy, cols + dx
+        inside = (rr >= 0) & (rr < H) & (cc >= 0) & (cc < W)
+        d = np.stack([(cc - cx) / fx, (rr - cy) / fy, np.ones(len(rr))], axis=1)
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        out[inside, j] = d[inside]
     return out
 
 

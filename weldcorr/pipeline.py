@@ -301,7 +301,7 @@ def run_alignment(
                 seed=pc.seed)
             above = plane_mask(pts, plane, pc.distance_m)
             pts, pixels = pts[above], pixels[above]
-    measured = neighbours = returns = None
+    measured = neighbours = neighbour_dirs = returns = None
     if rays_measured:
         with timer.stage("mean"):
             parts = [(combined, pixels)]
@@ -317,6 +317,11 @@ def run_alignment(
             if cfg.registration.ray_step_m > 0:  # what lies beside each: depth steps
                 nb = fr.nearest_neighbours(frames, ray_pixels).reshape(-1, 3)
                 neighbours = transform_points(T_bc, nb).reshape(len(ray_pixels), -1, 3)
+                K = intrinsics  # their pixel rays: the part, where the fit puts it, says
+                # where each ends (a neighbour may have no return, or a jittered one)
+                nd = fr.neighbour_rays(np.shape(frames[0])[:2], ray_pixels, K.fx, K.fy, K.cx,
+                                       K.cy)
+                neighbour_dirs = nd @ T_bc[:3, :3].T
         log.debug("ray refinement: %d measured points, %d with fewer than %d returns",
                   len(measured), len(measured) - len(pixels) if sparse is not None else 0,
                   need)
@@ -362,7 +367,8 @@ def run_alignment(
         reg = align(model_pts, model_nrm, pts, cfg.registration, accept=accept,
                     viewpoint=viewpoint, resample=resample, mesh=part.mesh,
                     measured_pts=measured, measured_neighbours=neighbours,
-                    measured_returns=returns, up=up)
+                    measured_returns=returns, measured_neighbour_rays=neighbour_dirs,
+                    up=up)
     with timer.stage("gates"):
         fs = free_space(reg.T)
         verdict = gates.evaluate(reg, cfg.gates, fs.share)

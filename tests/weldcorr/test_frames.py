@@ -231,3 +231,18 @@ def test_nearest_neighbours_takes_the_nearest_return_of_any_frame():
     np.testing.assert_allclose(nb[0, 2], [0.0, 0.01, 1.0])  # left
     np.testing.assert_allclose(nb[0, 3], [0.02, 0.01, 1.0])  # right: b's, nearer than a's
     assert np.isnan(nb[1, 0]).all() and np.isnan(nb[1, 2]).all()  # off the image
+
+
+def test_neighbour_rays_are_the_pixel_rays_of_the_4_neighbours():
+    from cad.camera import Intrinsics
+    from weldcorr.frames import neighbour_rays
+
+    K = Intrinsics(8, 6, 5.0, 6.0, 3.5, 2.5)
+    pixels = np.array([2 * 8 + 3, 0, 6 * 8 - 1])  # inside, top-left corner, bottom-right
+    rays = neighbour_rays((6, 8), pixels, K.fx, K.fy, K.cx, K.cy)
+    every = K.pixel_rays().reshape(6, 8, 3)
+    assert rays.shape == (3, 4, 3)
+    np.testing.assert_allclose(rays[0], every[[1, 3, 2, 2], [3, 3, 2, 4]])  # up down left right
+    assert np.isnan(rays[1, [0, 2]]).all() and np.isfinite(rays[1, [1, 3]]).all()
+    np.testing.assert_allclose(rays[1, 1], every[1, 0])
+    assert np.isnan(rays[2, [1, 3]]).all() and np.isfinite(rays[2, [0, 2]]).all()

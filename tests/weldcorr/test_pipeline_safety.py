@@ -55,7 +55,9 @@ def test_formerly_accepted_wrong_scenes_end_at_the_true_pose(tmp_path, seed):
         update={"max_uncertainty_deg": 0.08})})
     again = run_alignment(part, scene.frames, scene.T_base_camera, loose)
     assert again.accepted, again.reasons
-    np.testing.assert_allclose(again.correction, result.correction, atol=1e-9)
+    # the same pose, to a micrometre (under the default limit the global search may refine it
+    # once more, from its own start)
+    np.testing.assert_allclose(again.correction, result.correction, rtol=0, atol=1e-6)
 
 
 def test_the_free_space_gate_refuses_the_wrong_local_fit(tmp_path):
@@ -162,3 +164,31 @@ def test_a_clamps_shadow_does_not_flatten_the_peak_of_a_held_fit(tmp_path):
     assert flat.peak.hidden == 0 and flat.peak.gain > -0.001, flat.peak
     assert not flat.accepted and any("not a peak of fitness" in r for r in flat.reasons)
     assert err_flat < 0.3e-3  # the same right fit, refused only by the probes
+
+
+#: A ±150 mm scene from the benchmark's camera (seed-12 global bracket 020): the bracket's
+#: gusset, a strip two pixels wide at 67 deg, is the only surface that holds the part's weakest
+#: direction, and its pixels border a depth step whose far side returned no light.
+C_GUSSET = np.array([[0.9549702772020335, -0.2967014824038989, 0.0, -0.09075907122529178],
+                     [0.2967014824038989, 0.9549702772020335, 0.0, -0.1811381932946477],
+                     [0.0, 0.0, 1.0, -0.0007594372865936349],
+                     [0.0, 0.0, 0.0, 1.0]])
+
+
+def test_pixels_beside_a_step_the_camera_did_not_see_stay_out_of_the_ray_fit(tmp_path):
+    """Judged by the measured neighbours alone, the gusset's pixels beside the step look clean:
+    the far neighbour either returned nothing or, its ray jittered by a fraction of a pixel,
+    met the gusset in one frame. Their returns mix in the far side, 0.4 mm behind on average,
+    and the fit was accepted 0.33 mm (mean) off. The ray fit also asks the part, at the pose
+    it has found, where each neighbour's ray ends, and leaves those pixels out."""
+    from cad.scene import load_scene, write_scene
+
+    scene = load_scene(write_scene(tmp_path / "s", part="bracket", C=C_GUSSET, n_frames=5,
+                                   seed=12020))
+    part = PartModel.load(scene.model_path)
+    wide = {"filters": {"roi": {"margin_m": 0.22}}, "gates": {"max_translation_mm": 220.0}}
+    result = run_alignment(part, scene.frames, scene.T_base_camera,
+                           PipelineConfig.model_validate(wide))
+    err = vertex_errors(part.vertices, C_GUSSET, result.correction)
+    assert result.accepted, result.reasons
+    assert err.mean() < 0.3e-3 and err.max() < 1e-3, (err.mean(), err.max())

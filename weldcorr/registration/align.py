@@ -147,12 +147,12 @@ def _step_size(T_a: np.ndarray, T_b: np.ndarray, P: np.ndarray) -> float:
 
 
 def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample, surface,
-            measured=None, neighbours=None, returns=None):
+            measured=None, neighbours=None, returns=None, neighbour_rays=None):
     """Visibility refinement, then (with a mesh) the closest-point mesh step
     (``cfg.surface_refine``) and, with a viewpoint, the ray step (``cfg.ray_refine``, on the
-    ``measured`` points, their ``neighbours`` and ``returns``, else on Q). A mesh step that
-    moves a model sample more than ``cfg.surface_max_change_m`` from the ICP's pose is not
-    used.
+    ``measured`` points, their ``neighbours``, ``returns`` and ``neighbour_rays``, else on Q).
+    A mesh step that moves a model sample more than ``cfg.surface_max_change_m`` from the
+    ICP's pose is not used.
     Returns (fit, P, N, uncertainty): the uncertainty from the rays' information at the final
     pose where the ray step ran, unknown where it could not be used, else not checked."""
     fit, P, N = _refine_visible(fit, P, N, Q, cfg, viewpoint, resample)
@@ -164,10 +164,11 @@ def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample
     steps = []
     if cfg.surface_refine:
         steps.append(("surface", lambda T: refine_to_surface(surface, Q, T, cfg, viewpoint)))
-    pts, nb, ns = (Q, None, None) if measured is None else (measured, neighbours, returns)
+    pts, nb, ns, nd = ((Q, None, None, None) if measured is None
+                       else (measured, neighbours, returns, neighbour_rays))
     if cfg.ray_refine and viewpoint is not None:
         steps.append(("ray", lambda T: refine_along_rays(surface, pts, viewpoint, T, cfg, nb,
-                                                         ns)))
+                                                         ns, nd)))
     for name, step in steps:
         T, its, conv = step(fit.T)
         moved = _step_size(icp.T, T, P)
@@ -181,7 +182,7 @@ def _polish(fit: LocalFit, P, N, Q, cfg: RegistrationConfig, viewpoint, resample
         return fit, P, N, Uncertainty.not_checked()
     H = None
     if ray_used:
-        H = information_along_rays(surface, pts, viewpoint, fit.T, cfg, nb, ns)
+        H = information_along_rays(surface, pts, viewpoint, fit.T, cfg, nb, ns, nd)
     if H is None:
         return fit, P, N, Uncertainty.unknown()
     return fit, P, N, from_information(H, surface.centre, transform(fit.T, surface.vertices))
@@ -299,6 +300,7 @@ def align(
     measured_pts: np.ndarray | None = None,
     measured_neighbours: np.ndarray | None = None,
     measured_returns: np.ndarray | None = None,
+    measured_neighbour_rays: np.ndarray | None = None,
     up: np.ndarray | None = None,
 ) -> RegistrationResult:
     """Find the correction C (4x4, base frame, metres; measured = C . nominal) of a part.
@@ -322,7 +324,10 @@ def align(
     each on its pixel's ray, before smoothing; default ``scene_pts``) and, optionally,
     ``measured_neighbours`` ((K, k, 3) base frame, NaN = none: what the camera saw beside each,
     ``weldcorr.frames.nearest_neighbours``), so that points beside a depth step stay out of it,
-    and ``measured_returns`` ((K,), at least 1: how many frames each averages; it weighs them).
+    with ``measured_neighbour_rays`` ((K, k, 3) unit, base frame, NaN = off the image: those
+    neighbours' pixel rays, so that the part, where the fit puts it, also says where each ray
+    ends; ``weldcorr.frames.neighbour_rays``), and ``measured_returns`` ((K,), at least 1: how
+    many frames each averages; it weighs them).
     ``up`` (base frame; default base z) is the normal of the table the part lies on: the global
     search's planar and yaw starts turn the part about it. Raises ``InputError`` for malformed
     input.
@@ -350,7 +355,7 @@ def align(
     surface = None
     if mesh is not None and (cfg.surface_refine or (cfg.ray_refine and viewpoint is not None)):
         surface = MeshSurface.of(mesh)
-    M = MN = MR = None
+    M = MN = MR = MD = None
     if measured_pts is not None:
         M = _check("measured points", measured_pts, 0)
         finite = np.isfinite(M).all(axis=1)
@@ -365,6 +370,12 @@ def align(
             if MN.ndim != 3 or MN.shape[0] != len(M) or MN.shape[2] != 3:
                 raise InputError(f"measured_neighbours must be (K, k, 3) for {len(M)} measured "
                                  f"points, got shape {MN.shape}")
+            if measured_neighbour_rays is not None:
+                MD = np.asarray(measured_neighbour_rays, dtype=float)
+                if MD.shape != MN.shape:
+                    raise InputError(f"measured_neighbour_rays must be {MN.shape} like the "
+                                     f"measured neighbours, got shape {MD.shape}")
+                MD = MD[finite]
             MN = MN[finite]
         M = M[finite]
     # the scene's ICP levels, shared by the local ICP of every start below (the refinements'
@@ -373,7 +384,8 @@ def align(
     trails = _Trails(P, cfg.global_init.same_pose_m)
     local_fit = _local(P, N, Q, cfg, T0, viewpoint, pyramid, trails.recorder())
     trails.keep(local_fit)
-    fit, Pv, Nv, unc = _polish(local_fit, P, N, Q, cfg, viewpoint, resample, surface, M, MN, MR)
+    fit, Pv, Nv, unc = _polish(local_fit, P, N, Q, cfg, viewpoint, resample, surface, M, MN, MR,
+                               MD)
     t1 = time.perf_counter()
     best = _finish(fit, Pv, Nv, tree, cfg, cfg.backend, False, {"local": (t1 - t0) * 1e3},
                    viewpoint, unc)
@@ -407,7 +419,7 @@ def align(
         best_rough = max(best_rough, rough_fitness)
         if polish:
             fit, Pv, Nv, unc = _polish(fit, P, N, Q, cfg, viewpoint, resample, surface, M, MN,
-                                       MR)
+                                       MR, MD)
             cand = _finish(fit, Pv, Nv, tree, cfg, f"{source}+{cfg.backend}", True,
                            best.timings_ms, viewpoint, unc)
         else:  # judged as it is: the rough figures are the candidate's

@@ -14,13 +14,15 @@ with the hit h of that ray on the mesh at the current pose, and the residual is 
 from the tangent plane there, ``n . (h - q) = (rho - t_hit) cos(incidence)``. Its derivative
 follows the hit as the surface moves (``[h x n, n]``). Each residual is weighted by the spread
 of the residuals at its incidence (a robust spread per incidence band, measured from the data at
-every iteration), then a Tukey kernel drops clutter in front of or behind the part. A point
+every iteration; from 74 deg on at least what a time-of-flight camera's growth law makes of
+the bands below), then a Tukey kernel drops clutter in front of or behind the part. A point
 that averages n frames (``returns``) counts n times a single frame: its residual is scaled by
 sqrt(n) before the spread and the kernel (faces seen at grazing incidence return light in only
 some frames; their pixels still carry information, as the bound in ``cad.placement`` counts
 it). Points
-beside a depth step (``beside_step``, when the caller passes what the camera saw beside each)
-are left out: their returns may mix in the far side. The step is Gauss-Newton on the pairs of
+beside a depth step (``beside_step``, when the caller passes what the camera saw beside each,
+and with those neighbours' pixel rays where the part puts their ends) are left out: their
+returns may mix in the far side. The step is Gauss-Newton on the pairs of
 the current pose, re-paired at every pose, with the guards of the closest-point refinement
 (clamped steps, weakly held directions frozen). The information it reports for the
 uncertainty (``information_along_rays``) leaves the frozen directions out, so that a direction
@@ -49,6 +51,11 @@ MIN_BAND_POINTS = 30
 #: Kinect v2 it is lowest at 65-75 deg.)
 GROWING_FROM_DEG = 74.0
 MIN_SPARSE_POINTS = 5
+#: How fast a time-of-flight camera's noise along the normal grows at grazing incidence:
+#: range noise ``1 + K theta^2 / (pi/2 - theta)^2`` (in units of its value at normal
+#: incidence) times ``cos(theta)``, the form Fankhauser et al. (2015) measured for the Kinect
+#: v2, with K its ratio of the angular term to the rest at 0.8-0.9 m (0.06).
+GRAZING_GROWTH_K = 0.06
 #: Tukey scale in units of the band's spread (the usual 95 % efficiency constant).
 TUKEY_SIGMAS = 4.685
 
@@ -74,7 +81,8 @@ def band_spread(r: np.ndarray, incidence_deg: np.ndarray, floor: float) -> np.nd
     whatever its count: points paired with a face at grazing incidence that the fit has just
     moved onto them can look precise (with ``frames.ray_min_frames`` 1, on a ±150 mm tframe 32
     points at 82-86 deg showed 0.42 mm where the camera's noise is 1.5 mm, and their weight put
-    the part 0.45 mm off with 0.07 mm predicted).
+    the part 0.45 mm off with 0.07 mm predicted). Nor does it get less than the camera's growth
+    law makes of the bands below (``_at_least_grazing_growth``).
     """
     edges = np.asarray(BAND_EDGES_DEG)
     band = np.clip(np.searchsorted(edges, incidence_deg, side="right") - 1, 0, len(edges) - 2)
@@ -95,30 +103,73 @@ def band_spread(r: np.ndarray, incidence_deg: np.ndarray, floor: float) -> np.nd
     for b in reversed(range(len(sig) - 1)):  # no band below with data: take the one above
         if np.isnan(sig[b]):
             sig[b] = sig[b + 1]
-    return sig[band]
+    return _at_least_grazing_growth(sig, count, edges)[band]
+
+
+def _grazing_growth(theta_deg: np.ndarray) -> np.ndarray:
+    """Relative noise along the normal at incidence ``theta_deg`` (``GRAZING_GROWTH_K``)."""
+    t = np.radians(np.minimum(theta_deg, 89.5))
+    return (1.0 + GRAZING_GROWTH_K * t**2 / (np.pi / 2 - t) ** 2) * np.cos(t)
+
+
+def _at_least_grazing_growth(sig: np.ndarray, count: np.ndarray,
+                             edges: np.ndarray) -> np.ndarray:
+    """Spreads per band, each band from ``GROWING_FROM_DEG`` on at least what the camera's
+    growth law (``_grazing_growth``, band middles) makes of the highest band below it that
+    holds ``MIN_BAND_POINTS``. The residuals of a face seen at grazing incidence say too little
+    of its noise: those the jump-edge filter and the frames' consistency window let through
+    are the ones that lay near their neighbours, and a face the fit has just moved onto them
+    fits them well. On the seed-13 and -14 ±150 mm tframes, whose position across the web only
+    the web's sides at 82-86 deg hold, 25 of them showed 0.7-0.9 mm where the law gives
+    1.9 mm, and four fits were accepted 0.32-0.37 mm off with 0.11-0.12 mm predicted."""
+    mid = (edges[:-1] + edges[1:]) / 2
+    ref = [b for b in range(len(sig)) if edges[b + 1] <= GROWING_FROM_DEG
+           and count[b] >= MIN_BAND_POINTS and np.isfinite(sig[b])]
+    if not ref:
+        return sig
+    r = ref[-1]
+    floor = sig[r] * _grazing_growth(mid) / _grazing_growth(mid[r])
+    grazing = edges[:-1] >= GROWING_FROM_DEG
+    return np.where(grazing, np.fmax(sig, floor), sig)
 
 
 def beside_step(neighbours: np.ndarray, origin: np.ndarray, hits: np.ndarray,
-                normals: np.ndarray, step_m: float) -> np.ndarray:
+                normals: np.ndarray, step_m: float,
+                predicted: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Which points lie beside a depth step: a neighbour farther than the point's own surface
     (the plane through its ray's hit ``hits`` with ``normals``), continued along the
     neighbour's ray from ``origin``, by more than ``step_m``. ``neighbours`` (N, k, 3) (NaN =
-    none), everything in one frame, metres.
+    none), everything in one frame, metres. ``predicted`` (optional): (rays (N, k, 3) unit,
+    NaN = off the image; ranges (N, k), inf = a miss) of the neighbours' pixels to the part
+    where the fit has put it; a neighbour is then also farther where its ray meets the part
+    beyond the step, or misses the part without a return of its own.
 
     A time-of-flight pixel there can mix the far side into its return by any share: a small
     share keeps it on its own surface for every filter, yet moves it away from the camera,
     always the same way. One face seen at grazing incidence has far neighbours too, but on its
-    own plane, so nothing is flagged there.
+    own plane, so nothing is flagged there. The measured neighbour alone misses two cases the
+    part's shape shows: a neighbour that returned nothing in any frame (a face beside it seen
+    too obliquely), and one whose ray, jittered by a fraction of a pixel, met the near side in
+    one frame (the nearest return stands for the neighbour).
     """
-    d_nb = neighbours - origin
-    r_nb = np.linalg.norm(d_nb, axis=2)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        d_nb = d_nb / r_nb[..., None]
-        plane = np.einsum("ij,ij->i", normals, hits - origin)  # n . (h - o)
+    plane = np.einsum("ij,ij->i", normals, hits - origin)  # n . (h - o)
+
+    def excess(d_nb: np.ndarray, r_nb: np.ndarray) -> np.ndarray:
+        """How far beyond the point's plane each neighbour lies along its ray (-inf: none)."""
         along = np.einsum("ij,ikj->ik", normals, d_nb)  # n . d_nb
         t_plane = plane[:, None] / along  # where the neighbour's ray meets the plane
-        excess = np.where(t_plane > 0, r_nb - t_plane, -np.inf)
-        return np.any(excess > step_m, axis=1)  # False for NaN (no neighbour)
+        return np.where(t_plane > 0, r_nb - t_plane, -np.inf)  # -inf for NaN too
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d_nb = neighbours - origin
+        r_nb = np.linalg.norm(d_nb, axis=2)
+        step = np.any(excess(d_nb / r_nb[..., None], r_nb) > step_m, axis=1)
+        if predicted is not None:
+            rays_nb, t_nb = predicted
+            unseen = ~np.isfinite(r_nb) & np.isfinite(rays_nb).all(axis=2)
+            beyond = excess(rays_nb, t_nb) > step_m  # inf range (a miss): beyond
+            step |= np.any(np.where(np.isfinite(t_nb), beyond, unseen & beyond), axis=1)
+        return step
 
 
 class _Rays:
@@ -127,7 +178,7 @@ class _Rays:
 
     def __init__(self, surface: MeshSurface, scene_pts: np.ndarray, viewpoint: np.ndarray,
                  T: np.ndarray, cfg: RegistrationConfig, neighbours: np.ndarray | None,
-                 returns: np.ndarray | None = None):
+                 returns: np.ndarray | None = None, neighbour_rays: np.ndarray | None = None):
         self.surface, self.cfg = surface, cfg
         self.o = np.asarray(viewpoint, dtype=float)
         scene_pts = np.asarray(scene_pts, dtype=float)
@@ -139,13 +190,19 @@ class _Rays:
             if n.shape != (len(scene_pts),) or not (np.isfinite(n) & (n >= 1)).all():
                 raise ValueError(f"returns must be {len(scene_pts)} counts of at least 1")
             self.scale = np.sqrt(n[near])
-        self.NB = None
+        self.NB = self.ND = None
         if neighbours is not None and cfg.ray_step_m > 0:
             NB = np.asarray(neighbours, dtype=float)
             if NB.ndim != 3 or NB.shape[0] != len(scene_pts) or NB.shape[2] != 3:
                 raise ValueError(f"neighbours must be (N, k, 3) for {len(scene_pts)} points, "
                                  f"got {NB.shape}")
             self.NB = NB[near]
+            if neighbour_rays is not None:
+                ND = np.asarray(neighbour_rays, dtype=float)
+                if ND.shape != NB.shape:
+                    raise ValueError(f"neighbour_rays must be {NB.shape} like the neighbours, "
+                                     f"got {ND.shape}")
+                self.ND = ND[near]
         d = Q - self.o
         self.rho = np.linalg.norm(d, axis=1)
         self.dirs = d / np.maximum(self.rho, 1e-12)[:, None]
@@ -169,13 +226,26 @@ class _Rays:
                 self.stepped = np.zeros(len(ok), dtype=bool)
                 cand = np.flatnonzero(ok)
                 hit = o + t_hit[cand, None] * dirs[cand]
-                self.stepped[cand] = beside_step(self.NB[cand], o, hit, n[cand], cfg.ray_step_m)
+                self.stepped[cand] = beside_step(self.NB[cand], o, hit, n[cand], cfg.ray_step_m,
+                                                 self._predicted(cand, T))
             ok &= ~self.stepped
         idx = np.flatnonzero(ok)
         h = o + t_hit[idx, None] * dirs[idx] - self.centre
         r = (rho[idx] - t_hit[idx]) * cos[idx]
         inc = np.degrees(np.arccos(np.clip(cos[idx], 0.0, 1.0)))
         return idx, h, n[idx], r, inc
+
+    def _predicted(self, cand: np.ndarray, T: np.ndarray):
+        """(rays, ranges to the mesh at T) of the candidates' neighbours' pixels, for
+        ``beside_step``; None without ``neighbour_rays``."""
+        if self.ND is None:
+            return None
+        rays = self.ND[cand]
+        ranges = np.full(rays.shape[:2], np.inf)
+        ask = np.isfinite(rays).all(axis=2)
+        if ask.any():
+            ranges[ask] = _hits(self.surface, self.o, rays[ask], T)[0]
+        return rays, ranges
 
     def normal_equations(self, T: np.ndarray):
         """(H, g, h, weights) of the weighted pairs at pose T: each residual, in one frame's
@@ -195,7 +265,8 @@ class _Rays:
 def information_along_rays(surface: MeshSurface, scene_pts: np.ndarray, viewpoint: np.ndarray,
                            T: np.ndarray, cfg: RegistrationConfig,
                            neighbours: np.ndarray | None = None,
-                           returns: np.ndarray | None = None) -> np.ndarray | None:
+                           returns: np.ndarray | None = None,
+                           neighbour_rays: np.ndarray | None = None) -> np.ndarray | None:
     """The information matrix (6x6, twist about ``surface.centre``: rotation rad, translation
     m, base frame) the measured points carry about the pose T, weighted as the ray refinement
     weighs them (returns / spread^2 of their incidence band, Tukey). Its inverse is the
@@ -203,7 +274,7 @@ def information_along_rays(surface: MeshSurface, scene_pts: np.ndarray, viewpoin
     with less than ``cfg.surface_min_information`` gets none: the ray refinement leaves it
     where the earlier steps put it, so these points say nothing of its error (the matrix is
     then singular, and the uncertainty infinite). None with too few pairs."""
-    rays = _Rays(surface, scene_pts, viewpoint, T, cfg, neighbours, returns)
+    rays = _Rays(surface, scene_pts, viewpoint, T, cfg, neighbours, returns, neighbour_rays)
     if len(rays) < 20:
         return None
     eq = rays.normal_equations(np.asarray(T, dtype=float))
@@ -222,6 +293,7 @@ def refine_along_rays(
     cfg: RegistrationConfig,
     neighbours: np.ndarray | None = None,
     returns: np.ndarray | None = None,
+    neighbour_rays: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int, bool]:
     """Refine the correction T (4x4, base frame) by fitting each measured point to the surface
     its camera ray meets (the camera centre ``viewpoint``, base frame, metres).
@@ -229,26 +301,46 @@ def refine_along_rays(
     ``scene_pts`` are the points as measured (each on its pixel's ray: before smoothing);
     ``neighbours`` (optional, (N, k, 3) base frame, NaN = none) what the camera saw beside each
     of them (``weldcorr.frames.nearest_neighbours``): points beside a depth step of more than
-    ``cfg.ray_step_m`` (``beside_step``) are left out of the fit. ``returns`` (optional, (N,),
-    at least 1) how many frames each point averages (default 1 each).
-    Returns (T, iterations, converged): converged is False when the steps did not settle within
-    ``cfg.ray_iterations``, and T is unchanged with too few pairs.
+    ``cfg.ray_step_m`` (``beside_step``) are left out of the fit; ``neighbour_rays`` (optional,
+    the neighbours' unit pixel rays, base frame, NaN = off the image;
+    ``weldcorr.frames.neighbour_rays``) let the part say where each neighbour's ray ends.
+    ``returns`` (optional, (N,), at least 1) how many frames each point averages (default 1
+    each).
+    Returns (T, iterations, converged): a fit still moving after ``cfg.ray_iterations`` goes
+    on once more from where it stopped, its points (near the part, beside a step) chosen anew
+    there (a ±150 mm tframe started 1.5 mm off was still crawling across its web at the limit,
+    0.39 mm off; once more, it settles 0.05 mm off); converged is False when that did not
+    settle either, and T is unchanged with too few pairs.
     """
     T = np.asarray(T_init, dtype=float)
-    rays = _Rays(surface, scene_pts, viewpoint, T, cfg, neighbours, returns)
+    rays = _Rays(surface, scene_pts, viewpoint, T, cfg, neighbours, returns, neighbour_rays)
     if len(rays) < 20:
         return T, 0, False
+    T, it, converged, moving = _iterate(rays, T, cfg)
+    if moving:  # still moving at the iteration limit: once more from there, points chosen anew
+        again = _Rays(surface, scene_pts, viewpoint, T, cfg, neighbours, returns, neighbour_rays)
+        if len(again) >= 20:
+            log.debug("ray refinement: not settled after %d iterations, once more", it)
+            T, more, converged, _ = _iterate(again, T, cfg)
+            it += more
+    return T, it, converged
+
+
+def _iterate(rays: _Rays, T: np.ndarray, cfg: RegistrationConfig):
+    """Gauss-Newton steps of the ray fit from T (base frame) on ``rays``: (T, iterations,
+    converged, moving), ``moving`` when ``cfg.ray_iterations`` ran out before the steps
+    settled."""
     S, S_inv = translation(-rays.centre), translation(rays.centre)
     Tc = S @ T @ S_inv
     it, converged = 0, False
     for it in range(1, cfg.ray_iterations + 1):
         eq = rays.normal_equations(S_inv @ Tc @ S)
         if eq is None:
-            return S_inv @ Tc @ S, it, False
+            return S_inv @ Tc @ S, it, False, False
         H, g, h, w = eq
         used = int(np.count_nonzero(w))
         if used < 6:
-            return S_inv @ Tc @ S, it, False
+            return S_inv @ Tc @ S, it, False, False
         if it == 1 and log.isEnabledFor(logging.DEBUG):
             sd = np.sqrt(np.abs(np.diag(np.linalg.pinv(H))))
             log.debug("ray refinement: %d pairs; standard error rot %s deg, trans %s mm", used,
@@ -266,4 +358,4 @@ def refine_along_rays(
             break
     log.debug("ray refinement: %d scene points near the part, %d iterations%s", len(rays), it,
               "" if converged else " (no convergence)")
-    return S_inv @ Tc @ S, it, converged
+    return S_inv @ Tc @ S, it, converged, not converged

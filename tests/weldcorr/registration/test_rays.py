@@ -9,7 +9,7 @@ import trimesh
 from tests.weldcorr.registration.synthetic import CAMERA, bracket, vertex_errors, visible
 from weldcorr.config.registration import RegistrationConfig
 from weldcorr.registration.geometry import rotation_from_vector
-from weldcorr.registration.rays import band_spread, refine_along_rays
+from weldcorr.registration.rays import _grazing_growth, band_spread, refine_along_rays
 from weldcorr.registration.surface import MeshSurface, refine_to_surface
 
 
@@ -55,6 +55,24 @@ def test_clean_points_converge_to_the_exact_pose():
     err = vertex_errors(mesh.vertices, np.eye(4), T)
     assert converged and iterations > 1
     assert err.max() < 2e-6, err.max()
+
+
+def test_a_fit_still_moving_at_the_iteration_limit_goes_on_once_more():
+    """Started 3 mm off with 3 iterations allowed (each step at most 1 mm), the ray fit is
+    still moving when they run out: it goes on once from there and settles; with 1 iteration
+    (two in all) it does not, and says so."""
+    mesh = bracket()
+    pts, _ = visible(mesh, 30000, 3)
+    start = _nudged(np.eye(4), mesh.vertices.mean(axis=0), (0.0, 0.0, 0.003), (0.0, 0.0, 0.0))
+    surface = MeshSurface.of(mesh)
+    T, iterations, converged = refine_along_rays(
+        surface, pts, CAMERA, start, RegistrationConfig(ray_iterations=3))
+    assert converged and iterations > 3, iterations
+    assert vertex_errors(mesh.vertices, np.eye(4), T).max() < 2e-6
+    T, iterations, converged = refine_along_rays(
+        surface, pts, CAMERA, start, RegistrationConfig(ray_iterations=1))
+    assert not converged and iterations == 2
+    assert vertex_errors(mesh.vertices, np.eye(4), T).max() > 0.5e-3
 
 
 def test_grazing_noise_biases_closest_points_but_not_rays(tilted):
@@ -125,23 +143,45 @@ def test_band_spread_follows_the_noise_and_never_trusts_a_sparse_band_more():
                              (2, 84.0, 0.0001))
     sig = band_spread(r, inc, 1e-5)
     assert 0.0004 < sig[0] < 0.0006 and 0.0017 < sig[400] < 0.0023
-    assert sig[700] == pytest.approx(sig[400])  # 8 points that look precise: the band below
-    assert sig[-1] == pytest.approx(sig[400])  # 2 points: the band below
+    # 8 points that look precise, and 2 points: not below the band beneath, grown as the
+    # camera's noise grows from its middle (71 deg) to theirs (80 and 84 deg)
+    g = _grazing_growth(np.array([71.0, 80.0, 84.0]))
+    assert sig[700] == pytest.approx(sig[400] * g[1] / g[0])
+    assert sig[-1] == pytest.approx(sig[400] * g[2] / g[0])
     assert band_spread(np.zeros(50), np.full(50, 10.0), 2e-4)[0] == 2e-4  # the floor
 
 
 def test_band_spread_never_falls_with_incidence_at_grazing_incidence():
     """Many points at 84 deg whose residuals look precise (faces paired at grazing incidence
-    the fit has just moved onto them) get the spread of the band beneath, not their own; up to
-    74 deg the normal noise can fall with incidence (range noise times cos), so a precise band
-    there keeps its own."""
+    the fit has just moved onto them) get neither their own spread nor the band beneath's,
+    but what the camera's growth law makes of the highest band below 74 deg; up to 74 deg the
+    normal noise can fall with incidence (range noise times cos), so a precise band there keeps
+    its own, and a band above it that is noisier than the law keeps its own too."""
     r, inc = _band_residuals(2, (400, 20.0, 0.0012), (300, 64.0, 0.0007), (200, 76.0, 0.0009),
                              (60, 84.0, 0.0003))
     sig = band_spread(r, inc, 1e-5)
     assert 0.0011 < sig[0] < 0.0014
     assert 0.0006 < sig[400] < 0.0008  # below the band at 20 deg: its own
-    assert 0.0008 < sig[700] < 0.001
-    assert sig[-1] == pytest.approx(sig[700])  # 60 points at 0.3 mm: the band beneath
+    g = _grazing_growth(np.array([64.0, 76.0, 84.0]))
+    assert 0.0008 < sig[700] < 0.001 and sig[700] > sig[400] * g[1] / g[0]  # its own
+    assert sig[-1] == pytest.approx(sig[400] * g[2] / g[0])  # 60 points at 0.3 mm: the law
+    assert sig[-1] > 2 * sig[400]
+
+
+
+def test_the_grazing_growth_law_is_the_simulated_kinect_v2s():
+    """The law's shape against the camera model's noise along the normal (range noise times
+    cos) at 0.8-0.9 m, relative to 64 deg: within 8 % from 64 to 86 deg. (Nearer, the camera's
+    grows more slowly, so the law weighs grazing points less than it could; at 1 m it grows
+    17 % faster at 84 deg.)"""
+    from cad.camera import NoiseModel
+
+    nm = NoiseModel.kinect_v2()
+    theta = np.array([64.0, 70.0, 76.0, 80.0, 84.0, 86.0])
+    law = _grazing_growth(theta) / _grazing_growth(theta[:1])
+    for z in (0.8, 0.85, 0.9):
+        camera = nm.sigma_m(np.full(6, z), np.radians(theta)) * np.cos(np.radians(theta))
+        np.testing.assert_allclose(law, camera / camera[0], rtol=0.08)
 
 
 def test_align_uses_the_measured_points_for_the_ray_step(part, tilted):
@@ -231,6 +271,32 @@ def test_beside_step_flags_a_surface_behind_not_one_face_at_grazing_incidence():
     assert not beside_step((d * t)[None, None], o, hit, n, 0.01)[0]
 
 
+def test_beside_step_asks_the_part_where_an_unseen_or_jittered_neighbour_ends():
+    """The measured neighbour says no step in two cases the part's shape does: it returned
+    nothing (NaN), or its nearest return lies on the pixel's own face (its ray jittered onto
+    the near side in one frame). With the neighbours' rays and where they meet the part, both
+    are flagged; a predicted neighbour on the same plane is not, and a neighbour whose ray
+    misses the part counts as far only when it returned nothing itself."""
+    from weldcorr.registration.rays import beside_step
+
+    o, hit, facing = np.zeros(3), np.array([[0.0, 0.0, 1.0]]), np.array([[0.0, 0.0, -1.0]])
+    d = np.array([0.003, 0.0, 1.0]) / np.linalg.norm([0.003, 0.0, 1.0])
+    on_plane = float(1.0 / d[2])  # that ray's range to the plane z = 1
+    rays = d[None, None]
+    unseen, near_side = np.full((1, 1, 3), np.nan), (d * on_plane)[None, None]
+    behind = np.array([[on_plane + 0.03]])
+    assert not beside_step(unseen, o, hit, facing, 0.01)[0]
+    assert not beside_step(near_side, o, hit, facing, 0.01)[0]
+    assert beside_step(unseen, o, hit, facing, 0.01, (rays, behind))[0]
+    assert beside_step(near_side, o, hit, facing, 0.01, (rays, behind))[0]
+    assert not beside_step(unseen, o, hit, facing, 0.01, (rays, np.array([[on_plane]])))[0]
+    miss = np.array([[np.inf]])
+    assert beside_step(unseen, o, hit, facing, 0.01, (rays, miss))[0]
+    assert not beside_step(near_side, o, hit, facing, 0.01, (rays, miss))[0]
+    off_image = (np.full((1, 1, 3), np.nan), miss)
+    assert not beside_step(unseen, o, hit, facing, 0.01, off_image)[0]
+
+
 def test_align_checks_the_measured_neighbours(part, tilted):
     from weldcorr.errors import InputError
     from weldcorr.registration import align
@@ -241,6 +307,11 @@ def test_align_checks_the_measured_neighbours(part, tilted):
         align(pts, normals, scene, RegistrationConfig(global_init={"mode": "never"}),
               viewpoint=CAMERA, mesh=bracket(), measured_pts=scene,
               measured_neighbours=np.zeros((3, 4, 3)))
+    with pytest.raises(InputError, match="measured_neighbour_rays"):
+        align(pts, normals, scene, RegistrationConfig(global_init={"mode": "never"}),
+              viewpoint=CAMERA, mesh=bracket(), measured_pts=scene,
+              measured_neighbours=np.zeros((len(scene), 4, 3)),
+              measured_neighbour_rays=np.zeros((len(scene), 3, 3)))
 
 
 def test_a_direction_held_by_a_handful_of_points_keeps_its_value_and_counts_as_unheld():
