@@ -55,6 +55,8 @@ def _scene_inputs(
     units = args.model_units
     for item in args.scene:
         path = Path(item)
+        if not path.exists():
+            raise InputError(f"--scene {path}: no such file or folder")
         if not path.is_dir():
             frames.append(path)
             continue

@@ -101,6 +101,8 @@ def _bad_inputs(scene_dir, tmp_path):
         "config": (["--model", model, "--scene", frame, "--config", str(bad_cfg)],
                    "filters.nonsense"),
         "no model": (["--scene", frame], "--model is required"),
+        "missing scene, no model": (["--scene", str(tmp_path / "nowhere")],
+                                    "nowhere: no such file or folder"),
         "empty folder": (["--model", model, "--scene", str(tmp_path)], "holds no frame"),
         "preview dir": (["--model", model, "--scene", frame, "--preview",
                          str(tmp_path / "nodir" / "p.png")], "does not exist"),
@@ -109,7 +111,7 @@ def _bad_inputs(scene_dir, tmp_path):
 
 @pytest.mark.parametrize("case", ["missing model", "missing frame", "frame format",
                                   "calibration", "config", "no model", "empty folder",
-                                  "preview dir"])
+                                  "preview dir", "missing scene, no model"])
 def test_bad_input_exits_2_with_one_line(scene_dir, tmp_path, capsys, case):
     argv, words = _bad_inputs(scene_dir, tmp_path)[case]
     assert main(["align", *argv, "--json"]) == 2
