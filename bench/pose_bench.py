@@ -1,10 +1,11 @@
 """Pose benchmark: accuracy, fail-closed behaviour and speed of the pose core (issue 4 targets).
 
-Simulated scenes (``cad.scene``, Kinect v2 noise, 5 frames) run end to end through
-``weldcorr.pipeline.run_alignment``; each is compared in the same run with a plain point-to-point
-ICP from the nominal pose on the same filtered clouds. Real clouds (../shared/data/real) run
-through ``weldcorr.registration.align``. Errors are measured on the part: the distance between
-the model's vertices moved by the true and by the estimated correction.
+Simulated scenes (``cad.scene``, Kinect v2 noise, 5 frames unless ``--frames``) run end to end
+through ``weldcorr.pipeline.run_alignment``; each is compared in the same run with a plain
+point-to-point ICP from the nominal pose on the same filtered clouds. Real clouds
+(../shared/data/real) run through ``weldcorr.registration.align``. Errors are measured on the
+part: the distance between the model's vertices moved by the true and by the estimated
+correction.
 
     .venv/bin/python bench/pose_bench.py --quick     # a few scenes per set, ~1-2 min
     .venv/bin/python bench/pose_bench.py             # the full run
@@ -105,6 +106,8 @@ REGISTRATION_OVERRIDES: dict = {}
 #: ``--camera AZIMUTH,TILT[,DISTANCE]``: the scenes' camera (cad.camera.default_camera_pose
 #: keywords); empty = the benchmark's camera (azimuth 40 deg, 40 deg from vertical, 0.8 m).
 CAMERA: dict = {}
+#: ``--frames N``: frames rendered per scene (the issue's benchmark: 5).
+FRAMES: dict = {"n": 5}
 #: Any pipeline settings to override, nested (``--pipeline '{"frames": {"min_valid_frames": 2}}'``).
 PIPELINE_OVERRIDES: dict = {}
 
@@ -148,7 +151,7 @@ def pipeline_config(set_name: str, min_constraint: float | None = None):
 
 def _cached_scene_matches(folder: Path, T_base_camera: np.ndarray) -> bool:
     """Whether ``folder`` holds a scene rendered by the current camera model (1 before scenes
-    recorded it) from ``T_base_camera``."""
+    recorded it) from ``T_base_camera``, with ``FRAMES["n"]`` frames."""
     from cad.camera import CAMERA_MODEL
 
     try:
@@ -156,7 +159,8 @@ def _cached_scene_matches(folder: Path, T_base_camera: np.ndarray) -> bool:
         calib = np.asarray(json.loads((folder / "calibration.json").read_text())["matrix"])
     except (OSError, ValueError, KeyError):
         return False
-    return meta.get("camera_model", 1) == CAMERA_MODEL and np.allclose(calib, T_base_camera)
+    return (meta.get("camera_model", 1) == CAMERA_MODEL and np.allclose(calib, T_base_camera)
+            and len(meta.get("frames", ())) == FRAMES["n"])
 
 
 def run_simulated(spec: dict, scenes_dir: Path, min_constraint: float | None = None) -> dict:
@@ -170,7 +174,7 @@ def run_simulated(spec: dict, scenes_dir: Path, min_constraint: float | None = N
     folder = scenes_dir / spec["name"]
     T_bc = default_camera_pose(**CAMERA)
     if not _cached_scene_matches(folder, T_bc):  # none yet, an older camera, or elsewhere
-        write_scene(folder, part=spec["part"], C=spec["C"], n_frames=5, seed=spec["seed"],
+        write_scene(folder, part=spec["part"], C=spec["C"], n_frames=FRAMES["n"], seed=spec["seed"],
                     T_base_camera=T_bc, **spec.get("opts", {}))
     scene = load_scene(folder)
     part = PartModel.load(scene.model_path, units="mm")
@@ -447,7 +451,7 @@ def figure(rows: list[dict], real: list[dict], path: Path) -> None:
     local = [r for r in rows if r["set"] == "local"]
     ax.bar(range(len(local)), [r["total_ms"] for r in local], color="tab:blue")
     ax.axhline(500, ls="--", c="k", lw=0.8)
-    ax.set(xlabel="local scene", ylabel="end-to-end ms (5 frames)", title="speed")
+    ax.set(xlabel="local scene", ylabel=f"end-to-end ms ({FRAMES['n']} frames)", title="speed")
     ax = axes[2]
     milk = [r for r in real if r["name"].startswith("milk")]
     ax.scatter([r["start_mm"] for r in milk], [r["max_mm"] for r in milk], label="ours")
@@ -479,7 +483,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="place the scenes' camera elsewhere (degrees, degrees, metres from the "
                     "work area's centre; default 40,40,0.8, the benchmark's); see "
                     "bench/placement.py")
+    ap.add_argument("--frames", type=int, default=5, metavar="N",
+                    help="frames per simulated scene (default 5, the issue's benchmark; more "
+                    "frames: what a longer capture buys)")
     args = ap.parse_args(argv)
+    if not 1 <= args.frames <= 50:
+        ap.error(f"--frames takes 1 to 50, got {args.frames}")
+    FRAMES["n"] = args.frames
     if args.camera:
         try:
             values = [float(v) for v in args.camera.split(",")]
@@ -522,7 +532,7 @@ def main(argv: list[str] | None = None) -> int:
         summary["constraint_sweep"] = constraint_sweep(rows)
     print(json.dumps(summary, indent=1))
     (args.out / "pose_bench.json").write_text(json.dumps(
-        {"quick": args.quick, "seed": args.seed, "summary": summary,
+        {"quick": args.quick, "seed": args.seed, "frames": FRAMES["n"], "summary": summary,
          "scenes": rows, "real": real}, indent=1, default=float))
     figure(rows, real, args.out / "pose_bench.png")
     print(f"wrote {args.out / 'pose_bench.json'} and pose_bench.png")
