@@ -1,0 +1,51 @@
+"""bench/pose_bench.py --frames: the scenes are rendered with that many frames, the count is
+recorded, a cached scene with another count is not reused, and a bad count is one line."""
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+SCRIPT = Path(__file__).resolve().parents[2] / "bench" / "pose_bench.py"
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True,
+                          timeout=600)
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("pose_bench_under_test", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_frames_are_rendered_recorded_and_checked_in_the_cache(tmp_path):
+    out = _run("--quick", "--sets", "local", "--seed", "3", "--frames", "3", "--out",
+               str(tmp_path))
+    assert out.returncode == 0, out.stderr
+    run = json.loads((tmp_path / "pose_bench.json").read_text())
+    assert run["frames"] == 3 and run["scenes"]
+    folders = sorted((tmp_path / "scenes_seed3").iterdir())
+    assert len(folders) == len(run["scenes"])
+    for folder in folders:
+        meta = json.loads((folder / "scene.json").read_text())
+        assert len(meta["frames"]) == 3 and len(list(folder.glob("frame_*.npy"))) == 3
+    assert all(np.isfinite(r["mean_mm"]) for r in run["scenes"])
+    bench = _module()
+    calib = np.asarray(json.loads((folders[0] / "calibration.json").read_text())["matrix"])
+    bench.FRAMES["n"] = 3
+    assert bench._cached_scene_matches(folders[0], calib)
+    bench.FRAMES["n"] = 5
+    assert not bench._cached_scene_matches(folders[0], calib)  # rendered again at 5 frames
+
+
+def test_a_bad_frame_count_is_one_line(tmp_path):
+    out = _run("--frames", "0", "--out", str(tmp_path))
+    assert out.returncode == 2
+    assert "--frames takes 1 to 50, got 0" in out.stderr and "Traceback" not in out.stderr
+    assert not (tmp_path / "pose_bench.json").exists()
