@@ -1,0 +1,73 @@
+"""bench/covariance_check.py: the error twist follows the covariance's convention, and a run on
+real cached scenes gives finite chi-square figures; a folder without scenes is one line."""
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+BENCH = Path(__file__).resolve().parents[2] / "bench"
+
+
+def _run(script, *args):
+    return subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True,
+                          text=True, timeout=600)
+
+
+def _module():
+    sys.path.insert(0, str(BENCH))
+    try:
+        spec = importlib.util.spec_from_file_location("covariance_check_under_test",
+                                                      BENCH / "covariance_check.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        return mod
+    finally:
+        sys.path.remove(str(BENCH))
+
+
+def test_error_twist_is_a_rotation_about_the_centre_then_a_translation():
+    mod = _module()
+    centre = np.array([0.4, -0.2, 0.1])
+    w, t = np.array([0.002, -0.001, 0.003]), np.array([0.0005, 0.001, -0.0002])
+    E = np.eye(4)
+    E[:3, :3] = Rotation.from_rotvec(w).as_matrix()
+    E[:3, 3] = centre + t - E[:3, :3] @ centre  # rotate about the centre, then translate
+    C_est = np.eye(4)
+    C_est[:3, :3] = Rotation.from_euler("z", 30, degrees=True).as_matrix()
+    C_est[:3, 3] = [0.1, 0.05, 0.0]
+    e = mod.error_twist(E @ C_est, C_est, centre)
+    np.testing.assert_allclose(e, np.concatenate([w, t]), atol=1e-12)
+    S = np.diag([4e-6, 1e-6, 9e-6, 1e-8, 4e-8, 1e-8])
+    d2, d2_rot, d2_trans = mod.mahalanobis(e, S)
+    np.testing.assert_allclose(d2_rot, np.sum(w**2 / np.diag(S)[:3]))
+    np.testing.assert_allclose(d2_trans, np.sum(t**2 / np.diag(S)[3:]))
+    np.testing.assert_allclose(d2, d2_rot + d2_trans)  # block-diagonal: the parts add up
+
+
+def test_a_run_on_cached_scenes_gives_finite_figures(tmp_path):
+    bench = _run("pose_bench.py", "--quick", "--sets", "local", "--seed", "2", "--frames", "3",
+                 "--out", str(tmp_path))
+    assert bench.returncode == 0, bench.stderr
+    out = _run("covariance_check.py", str(tmp_path), "--json", str(tmp_path / "cov.json"))
+    assert out.returncode == 0, out.stderr
+    data = json.loads((tmp_path / "cov.json").read_text())
+    scenes = json.loads((tmp_path / "pose_bench.json").read_text())["scenes"]
+    assert 0 < len(data["rows"]) <= len(scenes)
+    for row in data["rows"]:
+        assert row["d2"] >= 0 and np.isfinite(row["d2"])
+        assert row["d2"] >= max(row["d2_rot"], row["d2_trans"]) - 1e-9  # a marginal is smaller
+    total = data["summary"][-1]
+    assert total["part"] == "all" and total["results"] == len(data["rows"])
+    assert total["d2"]["expected_mean"] == 6 and total["spread_ratio"] > 0
+    assert "spread x" in out.stdout
+
+
+def test_a_folder_without_scenes_is_one_line(tmp_path):
+    out = _run("covariance_check.py", str(tmp_path))
+    assert out.returncode == 2
+    assert "no cached scenes" in out.stderr and "Traceback" not in out.stderr
