@@ -21,11 +21,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from pose_bench import pipeline_config  # noqa: E402
+from pose_bench import pipeline_config, twist_about  # noqa: E402
 
 #: Sets whose scenes hold the part where ground_truth.json says (the others have no true pose).
 CHECKED_SETS = ("local", "global", "stress")
@@ -34,10 +33,7 @@ CHECKED_SETS = ("local", "global", "stress")
 def error_twist(C_true: np.ndarray, C_est: np.ndarray, centre_m: np.ndarray) -> np.ndarray:
     """The twist (rotation vector rad about ``centre_m``, then translation m; base frame, on the
     left) that moves the estimated correction onto the true one: ``C_true = E · C_est``."""
-    E = C_true @ np.linalg.inv(C_est)
-    w = Rotation.from_matrix(E[:3, :3]).as_rotvec()
-    t = E[:3, :3] @ centre_m + E[:3, 3] - centre_m
-    return np.concatenate([w, t])
+    return np.concatenate(twist_about(C_true @ np.linalg.inv(C_est), centre_m))
 
 
 def mahalanobis(e: np.ndarray, S: np.ndarray) -> tuple[float, float, float]:

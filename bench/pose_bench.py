@@ -49,18 +49,23 @@ def rotation_error_deg(C_true: np.ndarray, C_est: np.ndarray) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0))))
 
 
+def twist_about(D: np.ndarray, centre_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A 4x4 relative pose ``D`` (base frame, applied on the left) as its rotation vector (rad)
+    and the shift it gives the point ``centre_m`` (m)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(D[:3, :3]).as_rotvec(), D[:3, :3] @ centre_m + D[:3, 3] - centre_m
+
+
 def signed_error(V: np.ndarray, C_true: np.ndarray, C_est: np.ndarray) -> dict:
     """The estimate's error as it moves the part: rotation vector (deg, base axes) and the
     shift of the vertices' centroid (mm, base frame); NaN for no estimate. Averaged over
     scenes it shows a bias that the unsigned figures hide."""
     if not np.isfinite(C_est).all():
         return {"err_rotvec_deg": [math.nan] * 3, "err_centre_mm": [math.nan] * 3}
-    from scipy.spatial.transform import Rotation
-
-    D = C_est @ np.linalg.inv(C_true)
     c = V.mean(axis=0) @ C_true[:3, :3].T + C_true[:3, 3]
-    return {"err_rotvec_deg": np.degrees(Rotation.from_matrix(D[:3, :3]).as_rotvec()).tolist(),
-            "err_centre_mm": ((D[:3, :3] @ c + D[:3, 3] - c) * 1e3).tolist()}
+    w, t = twist_about(C_est @ np.linalg.inv(C_true), c)
+    return {"err_rotvec_deg": np.degrees(w).tolist(), "err_centre_mm": (t * 1e3).tolist()}
 
 
 def scene_specs(quick: bool, seed: int) -> list[dict]:
