@@ -11,6 +11,7 @@ are heavier than predicted. The issue-4 targets do not depend on this; the uncer
 
     .venv/bin/python bench/pose_bench.py --sets global,stress --seed 17 --out DIR
     .venv/bin/python bench/covariance_check.py DIR [DIR ...] [--json OUT.json]
+    .venv/bin/python bench/covariance_check.py DIR --registration '{"ray_frame_floor": 0}'
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import numpy as np
 from scipy.stats import chi2
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from pose_bench import pipeline_config, twist_about  # noqa: E402
+from pose_bench import REGISTRATION_OVERRIDES, pipeline_config, twist_about  # noqa: E402
 
 #: Sets whose scenes hold the part where ground_truth.json says (the others have no true pose).
 CHECKED_SETS = ("local", "global", "stress")
@@ -90,7 +91,18 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="+", type=Path, help="pose_bench.py --out folders")
     ap.add_argument("--json", type=Path, default=None, help="write the rows and summary here")
+    ap.add_argument("--registration", default="", metavar="JSON",
+                    help="registration settings to override, as pose_bench.py takes them (e.g. "
+                    "'{\"ray_frame_floor\": 0}' for the uncertainty before the frame floor)")
     args = ap.parse_args(argv)
+    if args.registration:
+        try:
+            over = json.loads(args.registration)
+        except json.JSONDecodeError as exc:
+            ap.error(f"--registration: not JSON ({exc})")
+        if not isinstance(over, dict):
+            ap.error("--registration: expected a JSON object")
+        REGISTRATION_OVERRIDES.update(over)
     folders = []
     for run in args.runs:
         found = sorted(p for p in run.glob("scenes_seed*/*") if (p / "scene.json").is_file())

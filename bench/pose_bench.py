@@ -509,10 +509,16 @@ def main(argv: list[str] | None = None) -> int:
         CAMERA.update(azimuth_deg=values[0], tilt_deg=values[1])
         if len(values) == 3:
             CAMERA.update(distance_m=values[2])
-    if args.pipeline:
-        PIPELINE_OVERRIDES.update(json.loads(args.pipeline))
-    if args.registration:
-        REGISTRATION_OVERRIDES.update(json.loads(args.registration))
+    for flag, text, into in (("--pipeline", args.pipeline, PIPELINE_OVERRIDES),
+                             ("--registration", args.registration, REGISTRATION_OVERRIDES)):
+        if text:
+            try:
+                over = json.loads(text)
+            except json.JSONDecodeError as exc:
+                ap.error(f"{flag}: not JSON ({exc})")
+            if not isinstance(over, dict):
+                ap.error(f"{flag}: expected a JSON object")
+            into.update(over)
     args.out.mkdir(parents=True, exist_ok=True)
     scenes_dir = args.out / f"scenes_seed{args.seed}"
     sets = set(args.sets.split(","))

@@ -1,5 +1,6 @@
 """bench/covariance_check.py: the error twist follows the covariance's convention, and a run on
-real cached scenes gives finite chi-square figures; a folder without scenes is one line."""
+real cached scenes gives finite chi-square figures (larger without the frame floor, with more
+than 5 frames); a folder without scenes, or bad --registration JSON, is one line."""
 
 import importlib.util
 import json
@@ -50,7 +51,7 @@ def test_error_twist_is_a_rotation_about_the_centre_then_a_translation():
 
 
 def test_a_run_on_cached_scenes_gives_finite_figures(tmp_path):
-    bench = _run("pose_bench.py", "--quick", "--sets", "local", "--seed", "2", "--frames", "3",
+    bench = _run("pose_bench.py", "--quick", "--sets", "local", "--seed", "2", "--frames", "7",
                  "--out", str(tmp_path))
     assert bench.returncode == 0, bench.stderr
     out = _run("covariance_check.py", str(tmp_path), "--json", str(tmp_path / "cov.json"))
@@ -65,6 +66,17 @@ def test_a_run_on_cached_scenes_gives_finite_figures(tmp_path):
     assert total["part"] == "all" and total["results"] == len(data["rows"])
     assert total["d2"]["expected_mean"] == 6 and total["spread_ratio"] > 0
     assert "spread x" in out.stdout
+    # 7 frames: the frame floor widens each prediction; without it every d2 is larger
+    plain = _run("covariance_check.py", str(tmp_path), "--json", str(tmp_path / "plain.json"),
+                 "--registration", '{"ray_frame_floor": 0}')
+    assert plain.returncode == 0, plain.stderr
+    rows = json.loads((tmp_path / "plain.json").read_text())["rows"]
+    before = {r["scene"]: r["d2"] for r in rows}
+    assert before.keys() == {r["scene"] for r in data["rows"]}
+    assert all(before[r["scene"]] > r["d2"] for r in data["rows"]), (before, data["rows"])
+    bad = _run("covariance_check.py", str(tmp_path), "--registration", "{oops")
+    assert bad.returncode == 2 and "--registration: not JSON" in bad.stderr
+    assert "Traceback" not in bad.stderr
 
 
 def test_a_folder_without_scenes_is_one_line(tmp_path):

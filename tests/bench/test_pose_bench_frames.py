@@ -1,5 +1,6 @@
 """bench/pose_bench.py --frames: the scenes are rendered with that many frames, the count is
-recorded, a cached scene with another count is not reused, and a bad count is one line."""
+recorded, a cached scene with another count is not reused, and a bad count (or bad override
+JSON) is one line."""
 
 import importlib.util
 import json
@@ -49,3 +50,12 @@ def test_a_bad_frame_count_is_one_line(tmp_path):
     assert out.returncode == 2
     assert "--frames takes 1 to 50, got 0" in out.stderr and "Traceback" not in out.stderr
     assert not (tmp_path / "pose_bench.json").exists()
+
+
+def test_bad_override_json_is_one_line(tmp_path):
+    for flag, text, says in (("--registration", "{oops", "--registration: not JSON"),
+                             ("--pipeline", "[1]", "--pipeline: expected a JSON object")):
+        out = _run("--sets", "local", flag, text, "--out", str(tmp_path / "run"))
+        assert out.returncode == 2, out.stderr
+        assert says in out.stderr and "Traceback" not in out.stderr
+        assert not (tmp_path / "run").exists()

@@ -183,6 +183,19 @@ class RegistrationConfig(BaseModel):
     ray_min_sigma_m: float = Field(
         default=0.0001, gt=0.0, description="floor of the per-incidence noise spread (weights)"
     )
+    ray_frame_floor: float = Field(
+        default=0.07, ge=0.0, le=1.0,
+        description="for the uncertainty only (the fit is unchanged): a point averaging n "
+        "frames, n above ray_floor_from_frames, counts with the variance sigma^2 / n times "
+        "1 + floor (n - ray_floor_from_frames) instead of sigma^2 / n: part of the error does "
+        "not average out over frames (0.07: measured on 10- and 20-frame captures, "
+        "docs/registration.md; 0 = all of it does)",
+    )
+    ray_floor_from_frames: int = Field(
+        default=5, ge=1, le=50,
+        description="frames up to which the predicted variance falls as 1/n (the gates' "
+        "uncertainty limits were set on 5-frame captures, where the prediction is calibrated)",
+    )
     ray_iterations: int = Field(default=20, ge=1, le=200)
     ray_step_m: float = Field(
         default=0.01, ge=0.0, le=0.5,

@@ -247,10 +247,13 @@ class _Rays:
             ranges[ask] = _hits(self.surface, self.o, rays[ask], T)[0]
         return rays, ranges
 
-    def normal_equations(self, T: np.ndarray):
+    def normal_equations(self, T: np.ndarray, with_floor: bool = False):
         """(H, g, h, weights) of the weighted pairs at pose T: each residual, in one frame's
         units (times sqrt(returns)), divided by its incidence band's spread, Tukey on top;
-        None with fewer than 20 pairs."""
+        None with fewer than 20 pairs. ``with_floor`` adds, fifth, ``M`` of the covariance
+        ``H^-1 M H^-1`` when each point's variance, for n returns, is
+        ``sigma^2 / n * max(1, 1 + ray_frame_floor * (n - ray_floor_from_frames))`` (where that
+        exceeds sigma^2 / n for any point)."""
         idx, h, n, r, inc = self.pairs(T)
         if len(idx) < 20:
             return None
@@ -259,7 +262,13 @@ class _Rays:
         w = kernels.weights(self.cfg.kernel, r * s / sig, TUKEY_SIGMAS) * (s / sig) ** 2
         J = np.hstack([cross_rows(h, n), n])  # d r / d(omega, v) as the hit follows the surface
         Jw = J * w[:, None]
-        return J.T @ Jw, Jw.T @ r, h, w
+        if not with_floor:
+            return J.T @ Jw, Jw.T @ r, h, w
+        cfg = self.cfg
+        grow = np.maximum(1.0, 1.0 + cfg.ray_frame_floor * (s**2 - cfg.ray_floor_from_frames))
+        if not (grow > 1.0).any():  # no point averages more frames: exactly the plain H
+            return J.T @ Jw, Jw.T @ r, h, w
+        return J.T @ Jw, Jw.T @ r, h, w, J.T @ (Jw * grow[:, None])
 
 
 def information_along_rays(surface: MeshSurface, scene_pts: np.ndarray, viewpoint: np.ndarray,
@@ -270,18 +279,25 @@ def information_along_rays(surface: MeshSurface, scene_pts: np.ndarray, viewpoin
     """The information matrix (6x6, twist about ``surface.centre``: rotation rad, translation
     m, base frame) the measured points carry about the pose T, weighted as the ray refinement
     weighs them (returns / spread^2 of their incidence band, Tukey). Its inverse is the
-    covariance of the correction (``weldcorr.registration.uncertainty``). A direction held
+    covariance of the correction (``weldcorr.registration.uncertainty``). With ``returns``,
+    points averaging more than ``cfg.ray_floor_from_frames`` frames count with the variance
+    that does not average away (``cfg.ray_frame_floor``): the fit is not changed, only what it
+    says of itself. A direction held
     with less than ``cfg.surface_min_information`` gets none: the ray refinement leaves it
     where the earlier steps put it, so these points say nothing of its error (the matrix is
     then singular, and the uncertainty infinite). None with too few pairs."""
     rays = _Rays(surface, scene_pts, viewpoint, T, cfg, neighbours, returns, neighbour_rays)
     if len(rays) < 20:
         return None
-    eq = rays.normal_equations(np.asarray(T, dtype=float))
+    floor = cfg.ray_frame_floor > 0 and returns is not None
+    eq = rays.normal_equations(np.asarray(T, dtype=float), floor)
     if eq is None or np.count_nonzero(eq[3]) < 6:
         return None
-    H, _, h, w = eq
+    H, _, h, w = eq[:4]
     proj = held_projector(H, h, float(w.sum()), cfg.surface_min_information)
+    if len(eq) == 5:  # the covariance H^-1 M H^-1 as an information matrix: H M^-1 H
+        H = H @ np.linalg.solve(eq[4], H)
+        H = 0.5 * (H + H.T)
     return proj.T @ H @ proj
 
 

@@ -109,3 +109,67 @@ def test_returns_must_be_one_count_of_at_least_one_per_point():
         with pytest.raises(ValueError, match="returns must be"):
             refine_along_rays(MeshSurface.of(mesh), pts, CAMERA, np.eye(4),
                               RegistrationConfig(), returns=bad)
+
+
+
+def test_the_frame_floor_divides_the_information_of_many_frames_only():
+    """Every point averaging n = 10 frames, floor f = 0.25 from 5 frames: each variance is
+    sigma^2 / n (1 + f (n - 5)), so the information is 2.25 times smaller, exactly; at 5
+    frames or fewer, and without frame counts, it is unchanged."""
+    mesh = bracket()
+    surface = MeshSurface.of(mesh)
+    pts, _ = visible(mesh, 2000, 0)
+    pts = _noisy_along_rays(pts, np.full(len(pts), 0.0005), np.random.default_rng(3))
+    plain, floored = RegistrationConfig(ray_frame_floor=0.0), RegistrationConfig(
+        ray_frame_floor=0.25, ray_floor_from_frames=5)
+
+    def info(cfg, n):
+        return information_along_rays(surface, pts, CAMERA, np.eye(4), cfg,
+                                      returns=None if n is None else np.full(len(pts), n))
+
+    ref = info(plain, 10)
+    np.testing.assert_allclose(info(floored, 10), ref / 2.25, rtol=1e-6,
+                               atol=1e-9 * float(np.abs(ref).max()))
+    for n in (None, 1, 5):  # the same sums (equal to the last bits of a parallel reduction)
+        base = info(plain, n)
+        np.testing.assert_allclose(info(floored, n), base, rtol=1e-12,
+                                   atol=1e-12 * float(np.abs(base).max()))
+
+
+def _face_bias(p: np.ndarray, normals: np.ndarray, sd_m: float, rng) -> np.ndarray:
+    """One offset along the rays per face (points of one plane: normal and offset), drawn once:
+    the same in every frame."""
+    key = np.round(np.hstack([normals, np.einsum("ij,ij->i", normals, p)[:, None]]), 3)
+    _, face = np.unique(key, axis=0, return_inverse=True)
+    d = p - CAMERA
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return d * rng.normal(0.0, sd_m, face.max() + 1)[face.ravel()][:, None]
+
+
+def test_with_a_bias_frames_do_not_average_the_floor_predicts_the_scatter():
+    """Each face keeps an offset of its own (sd 0.04 mm, the same in every frame) beside 1.5 mm
+    of noise per frame, averaged over 10 frames. The fit moves the part to absorb much of it,
+    so the residuals' spread does not show it, and the plain prediction (sigma^2 / 10 per
+    point) is too small: measured 1.44 times. (A bias of each point alone would not need the
+    floor: the residuals' spread counts it.) A floor of 0.25 from 5 frames (variance times
+    1 + 0.25 x 5) brings it to 0.96."""
+    mesh = bracket()
+    surface = MeshSurface.of(mesh)
+    clean, normals = visible(mesh, 3000, 0)
+    n = np.full(len(clean), 10)
+    errs, plain, floored = [], [], []
+    for seed in range(16):
+        rng = np.random.default_rng(100 + seed)
+        bias = _face_bias(clean, normals, 0.00004, rng)
+        pts = _noisy_along_rays(clean, np.full(len(clean), 0.0015 / math.sqrt(10)), rng) + bias
+        T, _, _ = refine_along_rays(surface, pts, CAMERA, np.eye(4), RegistrationConfig(),
+                                    returns=n)
+        errs.append(np.sqrt(np.mean(vertex_errors(mesh.vertices, np.eye(4), T) ** 2)) * 1e3)
+        V = transform(T, mesh.vertices)
+        for cfg, out in ((RegistrationConfig(ray_frame_floor=0.0), plain),
+                         (RegistrationConfig(ray_frame_floor=0.25), floored)):
+            H = information_along_rays(surface, pts, CAMERA, T, cfg, returns=n)
+            out.append(from_information(H, surface.centre, V).vertex_rms_mm)
+    measured = math.sqrt(np.mean(np.square(errs)))
+    assert measured / float(np.mean(plain)) > 1.25, (measured, np.mean(plain))
+    assert 0.75 < measured / float(np.mean(floored)) < 1.3, (measured, np.mean(floored))
