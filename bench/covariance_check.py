@@ -25,7 +25,12 @@ import numpy as np
 from scipy.stats import chi2
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from pose_bench import REGISTRATION_OVERRIDES, pipeline_config, twist_about  # noqa: E402
+from pose_bench import (  # noqa: E402
+    REGISTRATION_OVERRIDES,
+    json_overrides,
+    pipeline_config,
+    twist_about,
+)
 
 #: Sets whose scenes hold the part where ground_truth.json says (the others have no true pose).
 CHECKED_SETS = ("local", "global", "stress")
@@ -95,14 +100,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="registration settings to override, as pose_bench.py takes them (e.g. "
                     "'{\"ray_frame_floor\": 0}' for the uncertainty before the frame floor)")
     args = ap.parse_args(argv)
-    if args.registration:
-        try:
-            over = json.loads(args.registration)
-        except json.JSONDecodeError as exc:
-            ap.error(f"--registration: not JSON ({exc})")
-        if not isinstance(over, dict):
-            ap.error("--registration: expected a JSON object")
-        REGISTRATION_OVERRIDES.update(over)
+    REGISTRATION_OVERRIDES.update(json_overrides(ap, "--registration", args.registration))
     folders = []
     for run in args.runs:
         found = sorted(p for p in run.glob("scenes_seed*/*") if (p / "scene.json").is_file())

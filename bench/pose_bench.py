@@ -470,6 +470,20 @@ def figure(rows: list[dict], real: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+def json_overrides(ap: argparse.ArgumentParser, flag: str, text: str) -> dict:
+    """The settings a ``flag`` gives as a JSON object (empty: none); anything else is one
+    line from ``ap`` (exit code 2)."""
+    if not text:
+        return {}
+    try:
+        over = json.loads(text)
+    except json.JSONDecodeError as exc:
+        ap.error(f"{flag}: not JSON ({exc})")
+    if not isinstance(over, dict):
+        ap.error(f"{flag}: expected a JSON object")
+    return over
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="a few scenes per set")
@@ -509,16 +523,8 @@ def main(argv: list[str] | None = None) -> int:
         CAMERA.update(azimuth_deg=values[0], tilt_deg=values[1])
         if len(values) == 3:
             CAMERA.update(distance_m=values[2])
-    for flag, text, into in (("--pipeline", args.pipeline, PIPELINE_OVERRIDES),
-                             ("--registration", args.registration, REGISTRATION_OVERRIDES)):
-        if text:
-            try:
-                over = json.loads(text)
-            except json.JSONDecodeError as exc:
-                ap.error(f"{flag}: not JSON ({exc})")
-            if not isinstance(over, dict):
-                ap.error(f"{flag}: expected a JSON object")
-            into.update(over)
+    PIPELINE_OVERRIDES.update(json_overrides(ap, "--pipeline", args.pipeline))
+    REGISTRATION_OVERRIDES.update(json_overrides(ap, "--registration", args.registration))
     args.out.mkdir(parents=True, exist_ok=True)
     scenes_dir = args.out / f"scenes_seed{args.seed}"
     sets = set(args.sets.split(","))
