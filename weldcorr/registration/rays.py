@@ -248,12 +248,12 @@ class _Rays:
         return rays, ranges
 
     def normal_equations(self, T: np.ndarray, with_floor: bool = False):
-        """(H, g, h, weights) of the weighted pairs at pose T: each residual, in one frame's
+        """(H, g, h, weights, M) of the weighted pairs at pose T: each residual, in one frame's
         units (times sqrt(returns)), divided by its incidence band's spread, Tukey on top;
-        None with fewer than 20 pairs. ``with_floor`` adds, fifth, ``M`` of the covariance
-        ``H^-1 M H^-1`` when each point's variance, for n returns, is
-        ``sigma^2 / n * max(1, 1 + ray_frame_floor * (n - ray_floor_from_frames))`` (where that
-        exceeds sigma^2 / n for any point)."""
+        None with fewer than 20 pairs. ``M`` (``with_floor``, else None) is that of the
+        covariance ``H^-1 M H^-1`` when each point's variance, for n returns, is
+        ``sigma^2 / n * max(1, 1 + ray_frame_floor * (n - ray_floor_from_frames))``; None too
+        where no point's exceeds sigma^2 / n (the covariance is then H^-1, exactly)."""
         idx, h, n, r, inc = self.pairs(T)
         if len(idx) < 20:
             return None
@@ -262,13 +262,13 @@ class _Rays:
         w = kernels.weights(self.cfg.kernel, r * s / sig, TUKEY_SIGMAS) * (s / sig) ** 2
         J = np.hstack([cross_rows(h, n), n])  # d r / d(omega, v) as the hit follows the surface
         Jw = J * w[:, None]
-        if not with_floor:
-            return J.T @ Jw, Jw.T @ r, h, w
-        cfg = self.cfg
-        grow = np.maximum(1.0, 1.0 + cfg.ray_frame_floor * (s**2 - cfg.ray_floor_from_frames))
-        if not (grow > 1.0).any():  # no point averages more frames: exactly the plain H
-            return J.T @ Jw, Jw.T @ r, h, w
-        return J.T @ Jw, Jw.T @ r, h, w, J.T @ (Jw * grow[:, None])
+        M = None
+        if with_floor:
+            cfg = self.cfg
+            grow = np.maximum(1.0, 1.0 + cfg.ray_frame_floor * (s**2 - cfg.ray_floor_from_frames))
+            if (grow > 1.0).any():
+                M = J.T @ (Jw * grow[:, None])
+        return J.T @ Jw, Jw.T @ r, h, w, M
 
 
 def information_along_rays(surface: MeshSurface, scene_pts: np.ndarray, viewpoint: np.ndarray,
@@ -289,14 +289,14 @@ def information_along_rays(surface: MeshSurface, scene_pts: np.ndarray, viewpoin
     rays = _Rays(surface, scene_pts, viewpoint, T, cfg, neighbours, returns, neighbour_rays)
     if len(rays) < 20:
         return None
-    floor = cfg.ray_frame_floor > 0 and returns is not None
-    eq = rays.normal_equations(np.asarray(T, dtype=float), floor)
+    eq = rays.normal_equations(np.asarray(T, dtype=float),
+                               cfg.ray_frame_floor > 0 and returns is not None)
     if eq is None or np.count_nonzero(eq[3]) < 6:
         return None
-    H, _, h, w = eq[:4]
+    H, _, h, w, M = eq
     proj = held_projector(H, h, float(w.sum()), cfg.surface_min_information)
-    if len(eq) == 5:  # the covariance H^-1 M H^-1 as an information matrix: H M^-1 H
-        H = H @ np.linalg.solve(eq[4], H)
+    if M is not None:  # the covariance H^-1 M H^-1 as an information matrix: H M^-1 H
+        H = H @ np.linalg.solve(M, H)
         H = 0.5 * (H + H.T)
     return proj.T @ H @ proj
 
@@ -353,7 +353,7 @@ def _iterate(rays: _Rays, T: np.ndarray, cfg: RegistrationConfig):
         eq = rays.normal_equations(S_inv @ Tc @ S)
         if eq is None:
             return S_inv @ Tc @ S, it, False, False
-        H, g, h, w = eq
+        H, g, h, w, _ = eq
         used = int(np.count_nonzero(w))
         if used < 6:
             return S_inv @ Tc @ S, it, False, False
