@@ -18,12 +18,19 @@ from weldcorr.registration.result import RegistrationResult, rotation_angle, shi
 log = logging.getLogger(__name__)
 
 
+#: How the reason of a correction held less precisely than the uncertainty limits begins.
+UNCERTAIN_PREFIX = "uncertain: the measured points hold the part only to "
+
+
 @dataclass(frozen=True)
 class Verdict:
-    """``accepted`` only when ``reasons`` is empty; each reason states the figure and the limit."""
+    """``accepted`` only when ``reasons`` is empty; each reason states the figure and the limit.
+    ``uncertain_only``: rejected, and only because the (finite) predicted standard error is
+    over ``max_uncertainty_mm`` / ``_deg``: more frames of the same scene may be accepted."""
 
     accepted: bool
     reasons: tuple[str, ...]
+    uncertain_only: bool = False
 
 
 def _finite(x: float) -> bool:
@@ -89,11 +96,14 @@ def evaluate(result: RegistrationResult, cfg: GatesConfig | None = None,
                        f"by {peak.gain:+.4f} (each probe must lower it by at least "
                        f"{cfg.min_fitness_drop:g}): the data do not hold the part where the fit "
                        "put it")
-    reasons += _uncertainty_reasons(result.uncertainty, cfg)
+    uncertain = _uncertainty_reasons(result.uncertainty, cfg)
+    only = not reasons and bool(uncertain) and uncertain[0].startswith(UNCERTAIN_PREFIX)
+    reasons += uncertain
     if free_space is not None and _finite(free_space) and free_space > cfg.max_free_space:
         reasons.append(f"the camera sees through {100 * free_space:.1f} % of the part where the "
                        f"pose puts it (> max {100 * cfg.max_free_space:g} %)")
-    verdict = Verdict(accepted=not reasons, reasons=tuple(reasons))
+        only = False
+    verdict = Verdict(accepted=not reasons, reasons=tuple(reasons), uncertain_only=only)
     log.info("gates: %s%s", "accepted" if verdict.accepted else "rejected",
              "" if verdict.accepted else ": " + "; ".join(reasons))
     return verdict
@@ -115,7 +125,7 @@ def _uncertainty_reasons(u, cfg: GatesConfig) -> list[str]:
         over.append(f"{rot:.3f} deg (max {cfg.max_uncertainty_deg:g} deg)")
     if not over:
         return []
-    return ["uncertain: the measured points hold the part only to " + " and ".join(over)
+    return [UNCERTAIN_PREFIX + " and ".join(over)
             + ", one standard deviation"]
 
 

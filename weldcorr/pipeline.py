@@ -65,6 +65,7 @@ class AlignmentResult:
     peak: FitnessPeak = field(default_factory=FitnessPeak.not_checked)  # probes of the fit
     uncertainty: Uncertainty = field(default_factory=Uncertainty.not_checked)  # 1 sigma
     table_normal: np.ndarray | None = field(default=None, repr=False)  # base frame, unit
+    uncertain_only: bool = False  # rejected only as held less precisely than the limits
 
     def to_json(self) -> dict:
         """The ``weldcorr align --json`` object; non-finite figures are written as null."""
@@ -394,6 +395,7 @@ def run_alignment(
         peak=reg.peak,
         uncertainty=reg.uncertainty,
         table_normal=up,
+        uncertain_only=bool(verdict.uncertain_only) and finite,
     )
     log.info("alignment %s: kuka=%s fitness=%.3f rmse=%.2f mm method=%s reasons=%s",
              "accepted" if result.accepted else "rejected",

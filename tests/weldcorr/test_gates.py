@@ -185,3 +185,24 @@ def test_uncertainty_gate_refuses_a_pose_the_data_hold_too_loosely():
     assert not unknown.accepted and "uncertainty of the correction is unknown" in unknown.reasons
     # not computed (no mesh or no camera: no fit along the rays): the gate does not apply
     assert evaluate(replace(_result(), uncertainty=Uncertainty.not_checked()), cfg).accepted
+
+
+def test_uncertain_only_names_a_refusal_that_more_frames_may_lift():
+    from dataclasses import replace
+
+    from weldcorr.registration.uncertainty import Uncertainty
+
+    cfg = GatesConfig(max_uncertainty_mm=0.15, max_uncertainty_deg=0.06, max_free_space=0.05)
+    loose = Uncertainty(0.071, 0.22, 0.29)
+    only = evaluate(replace(_result(), uncertainty=loose), cfg)
+    assert not only.accepted and only.uncertain_only
+    assert evaluate(replace(_result(), uncertainty=Uncertainty(0.02, 0.08, 0.11)), cfg
+                    ).uncertain_only is False  # accepted: nothing to lift
+    # another gate failing as well, or a figure that is not finite: more frames are no cure
+    also_fitness = evaluate(replace(_result(fitness=0.3), uncertainty=loose), cfg)
+    assert len(also_fitness.reasons) == 2 and not also_fitness.uncertain_only
+    seen_through = evaluate(replace(_result(), uncertainty=loose), cfg, free_space=0.2)
+    assert len(seen_through.reasons) == 2 and not seen_through.uncertain_only
+    for u in (Uncertainty(math.inf, math.inf, math.inf), Uncertainty.unknown()):
+        v = evaluate(replace(_result(), uncertainty=u), cfg)
+        assert not v.accepted and not v.uncertain_only

@@ -55,6 +55,20 @@ class CameraConfig(_Section):
     options: dict[str, Any] = Field(default_factory=dict)
 
 
+class RetryConfig(_Section):
+    """More frames when a cycle's correction is refused only as uncertain.
+
+    The cycle (``POST /cycle``) then takes ``frames`` more frames of the same scene from the
+    camera (the part has not moved; its source must offer ``more``) and aligns them together
+    with the first ones, under these tighter limits of the uncertainty gate (every other gate
+    as configured). The limits are those measured for 5 + 5 frames of the default camera
+    (docs/registration.md, "More frames when uncertain"); 0 frames: never."""
+
+    frames: int = Field(default=5, ge=0, le=50, description="frames added (0: no retry)")
+    max_uncertainty_deg: float = Field(default=0.035, gt=0.0, le=10.0)
+    max_uncertainty_mm: float = Field(default=0.14, gt=0.0, le=100.0)
+
+
 class PartConfig(_Section):
     """One part the cell aligns: its model and the pipeline settings for it."""
 
@@ -189,6 +203,7 @@ class CellConfig(BaseSettings):
 
     name: str = "cell"
     camera: CameraConfig = Field(default_factory=CameraConfig)
+    retry: RetryConfig = Field(default_factory=RetryConfig)
     calibration: Path | None = Field(
         default=None, description="T_base_camera JSON; default: the one the source provides"
     )
@@ -335,6 +350,17 @@ def pipeline_for(cfg: CellConfig, part: str) -> Any:
         return PipelineConfig.model_validate(data)
     except ValidationError as exc:
         raise ConfigError(format_validation_error(exc, f"parts.{part}.pipeline / gates")) from None
+
+
+def retry_pipeline_for(cfg: CellConfig, part: str) -> Any:
+    """The ``PipelineConfig`` of ``part`` for a cycle's retry with more frames: the part's own,
+    with the uncertainty limits no looser than ``[retry]``'s."""
+    base = pipeline_for(cfg, part)
+    r = cfg.retry
+    gates = base.gates.model_copy(update={
+        "max_uncertainty_deg": min(base.gates.max_uncertainty_deg, r.max_uncertainty_deg),
+        "max_uncertainty_mm": min(base.gates.max_uncertainty_mm, r.max_uncertainty_mm)})
+    return base.model_copy(update={"gates": gates})
 
 
 def model_path(part: PartConfig) -> Path:

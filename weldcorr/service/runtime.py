@@ -19,7 +19,13 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from weldcorr.config.cell import CellConfig, model_path, pipeline_for, validate_cell
+from weldcorr.config.cell import (
+    CellConfig,
+    model_path,
+    pipeline_for,
+    retry_pipeline_for,
+    validate_cell,
+)
 from weldcorr.errors import BusyError, ConfigError, ConflictError, InputError, NotFoundError
 from weldcorr.service.auth import Principal, TokenTable, generated_token
 from weldcorr.service.controller import ControllerLink, controller_error
@@ -37,6 +43,7 @@ class CellRuntime:
         validate_cell(cfg, load_models=False)  # the models are loaded just below
         self.cfg = cfg
         self.pipelines = {name: pipeline_for(cfg, name) for name in cfg.parts}
+        self.retry_pipelines = {name: retry_pipeline_for(cfg, name) for name in cfg.parts}
         self.store = Store(cfg.data_dir)  # holds the data folder (one service per folder)
         try:
             self._start(cfg, source)
@@ -106,6 +113,22 @@ class CellRuntime:
                                       frames=cap.frames, T_base_camera=cap.T_base_camera,
                                       meta=cap.meta)
 
+    def _more_job(self, who: str, cid: int, n: int) -> int:
+        """A new capture: capture ``cid``'s frames and ``n`` more of the same scene."""
+        first = self.store.frames(cid)
+        cap = self.source.more(n)  # type: ignore[attr-defined] - checked by _retry_frames
+        from weldcorr.sources.base import check_frames
+
+        frames = check_frames([*first, *cap.frames], f"{self.source.name} (capture {cid} + more)")
+        T = cap.T_base_camera if cap.T_base_camera is not None else self.capture_row(cid)[
+            "T_base_camera"]
+        meta = {**cap.meta, "extends_capture": cid, "frames_added": len(cap.frames)}
+        new = self.store.add_capture(requested_by=who, source=self.source.name, frames=frames,
+                                     T_base_camera=T, meta=meta)
+        log.info("capture %d: the %d frames of capture %d and %d more from %s for %s", new,
+                 len(first), cid, len(cap.frames), self.source.name, who)
+        return new
+
     async def capture(self, who: Principal, n: int | None) -> dict[str, Any]:
         n = n or self.cfg.camera.frames
         with self._admit(f"capture of {n} frames for {who.name}"):
@@ -156,6 +179,8 @@ class CellRuntime:
         return self._models[part]
 
     def _align_job(self, who: str, cid: int, part: str) -> int:
+        """Align capture ``cid``; one that extends another (a cycle's retry) is judged under the
+        ``[retry]`` limits, however it is asked for."""
         from weldcorr.pipeline import run_alignment
 
         cap = self.capture_row(cid)
@@ -166,7 +191,8 @@ class CellRuntime:
             T_base_camera = np.asarray(cap["T_base_camera"], dtype=np.float64)
         else:
             raise InputError(f"capture {cid} has no T_base_camera and the cell has no calibration")
-        result = run_alignment(self._model(part), frames, T_base_camera, self.pipelines[part])
+        pipelines = self.retry_pipelines if "extends_capture" in cap["meta"] else self.pipelines
+        result = run_alignment(self._model(part), frames, T_base_camera, pipelines[part])
         data = result.to_json()
         aid = self.store.add_alignment(capture_id=cid, part=part, requested_by=who, result=data)
         self._results[aid] = result
@@ -225,19 +251,47 @@ class CellRuntime:
         """Capture, align and (when asked and accepted) send, in one call."""
         n = n or self.cfg.camera.frames
         name = self.part_name(part)
+        retry: dict[str, Any] | None = None
         with self._admit(f"cycle ({name}) for {who.name}"):
             cid = await self._run(self._capture_job, who.name, n)
-            aid = await self._run(self._align_job, who.name, cid, name)
+            aid = first_aid = await self._run(self._align_job, who.name, cid, name)
+            more = self._retry_frames(aid)
+            if more:
+                retry = {"capture_id": cid, "alignment_id": aid, "frames_added": more,
+                         "reasons": list(self.alignment_row(aid)["result"]["reasons"])}
+                log.info("cycle: alignment %d of capture %d was refused only as uncertain; "
+                         "%d more frames of the same scene", aid, cid, more)
+                try:
+                    cid = await self._run(self._more_job, who.name, cid, more)
+                    aid = await self._run(self._align_job, who.name, cid, name)
+                except BaseException:
+                    self._schedule_preview(first_aid)
+                    raise
         try:
-            return await self._finish_cycle(who, cid, aid, send)
-        finally:
+            return await self._finish_cycle(who, cid, aid, send, retry)
+        finally:  # the pictures after the send: a PLC cycle does not wait for them
             self._schedule_preview(aid)
+            if first_aid != aid:
+                self._schedule_preview(first_aid)
 
-    async def _finish_cycle(self, who: Principal, cid: int, aid: int,
-                            send: bool) -> dict[str, Any]:
+    def _retry_frames(self, aid: int) -> int:
+        """How many frames to add to alignment ``aid``'s capture: ``retry.frames`` when its
+        only failed gate was the uncertainty limit and the camera can take more of the same
+        scene, else 0."""
+        result = self._results.get(aid)
+        if result is None or result.accepted or not result.uncertain_only:
+            return 0
+        if not callable(getattr(self.source, "more", None)):
+            log.info("cycle: no retry with more frames (camera source %s has no more())",
+                     self.source.name)
+            return 0
+        return self.cfg.retry.frames
+
+    async def _finish_cycle(self, who: Principal, cid: int, aid: int, send: bool,
+                            retry: dict[str, Any] | None = None) -> dict[str, Any]:
         alignment = self.alignment_row(aid)
         out: dict[str, Any] = {"capture": self.capture_row(cid), "alignment": alignment,
-                               "sent": False, "send": None}
+                               "sent": False, "send": None, "retry": retry}
         if not send:
             out["note"] = "not sent: send was not requested"
         elif not alignment["accepted"]:
@@ -248,6 +302,9 @@ class CellRuntime:
             out["sent"] = True
             out["alignment"] = self.alignment_row(aid)
             out["note"] = f"sent as CORR_SEQ {out['send']['seq']}"
+        if retry is not None:
+            out["note"] = (f"{retry['frames_added']} more frames after alignment "
+                           f"{retry['alignment_id']} was uncertain; " + out["note"])
         return out
 
     # send -------------------------------------------------------------------------------------

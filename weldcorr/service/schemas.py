@@ -66,12 +66,22 @@ class CycleIn(_In):
     send: bool = Field(default=False, description="send when the gates accept")
 
 
+class RetryOut(BaseModel):
+    capture_id: int = Field(description="the first capture, refused only as uncertain")
+    alignment_id: int
+    frames_added: int = Field(description="frames taken after it; `capture` holds both sets")
+    reasons: list[str] = Field(description="why the first alignment was refused")
+
+
 class CycleOut(BaseModel):
     capture: CaptureOut
     alignment: AlignmentOut
     sent: bool
     send: SendOut | None
     note: str
+    retry: RetryOut | None = Field(
+        default=None, description="set when the first alignment was refused only as uncertain "
+        "and `capture` / `alignment` are those with more frames (`[retry]`)")
 
 
 class HistoryOut(BaseModel):

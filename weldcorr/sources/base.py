@@ -33,6 +33,9 @@ class CameraSource(Protocol):
         """Take ``n`` frames (organized, camera coordinates, metres) of the current scene."""
         ...
 
+    # Optional: ``more(n) -> Capture``, ``n`` more frames of the scene the last capture saw (the
+    # cell's retry of an uncertain correction uses it; a source without it is never retried).
+
     def describe(self) -> dict[str, Any]:
         """A small JSON-able description for ``GET /status``."""
         ...

@@ -3,7 +3,8 @@
 The folder holds frame files matching a pattern (default ``frame_*.npy``: (H, W, 3) float32,
 camera coordinates, metres, NaN = no return; the layout ``weldcorr scene`` writes) and optionally a
 ``calibration.json`` (``T_base_camera``) and ``ground_truth.json`` (the true C, for tests). A
-capture of ``n`` frames takes the next ``n`` files in name order and wraps around at the end.
+capture of ``n`` frames takes the next ``n`` files in name order and wraps around at the end
+(``more`` takes the next ones too: the folder is taken as one scene).
 Other formats (.pcd, .ply) go through ``weldcorr.frames`` when the pattern selects them.
 """
 
@@ -71,6 +72,10 @@ class FilesSource:
         self.captures += 1
         checked = check_frames(frames, f"files source {self.folder}")
         return Capture(checked, self._calibration(), meta)
+
+    def more(self, n: int) -> Capture:
+        """The next ``n`` files: a folder holds one scene's frames, in order."""
+        return self.capture(n)
 
     def _calibration(self) -> np.ndarray | None:
         path = self.folder / "calibration.json"

@@ -74,6 +74,10 @@ class RealSenseSource:
         self.captures += 1
         return Capture(check_frames(frames, self.name), None, {"source": self.name})
 
+    def more(self, n: int) -> Capture:
+        """``n`` more frames of the scene in front of the camera (nothing moves in between)."""
+        return self.capture(n)
+
     def describe(self) -> dict[str, Any]:
         return {"source": self.name, "serial": self.serial, "captures": self.captures}
 

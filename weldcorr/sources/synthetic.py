@@ -1,8 +1,9 @@
 """The synthetic camera: ``cad``'s simulated depth camera looking at a sample part.
 
 Each capture places the part at a new random displacement C (measured = C · nominal, base frame)
-and renders ``n`` noisy frames of it. The true C of the last capture is kept in
-``last_C`` and in the capture's ``meta["C_true"]`` so tests can check what the pipeline found.
+and renders ``n`` noisy frames of it; ``more(n)`` renders ``n`` more of the same placement. The
+true C of the last capture is kept in ``last_C`` and in the capture's ``meta["C_true"]`` so tests
+can check what the pipeline found.
 """
 
 from __future__ import annotations
@@ -70,11 +71,22 @@ class SyntheticSource:
         C = np.asarray(
             random_displacement(self._rng, self.max_shift_m, self.max_rot_rad), dtype=np.float64
         )
+        self.last_C = C
+        return self._render(C, n)
+
+    def more(self, n: int) -> Capture:
+        """``n`` more frames of the part where the last capture put it (InputError before any)."""
+        if self.last_C is None:
+            from weldcorr.errors import InputError
+
+            raise InputError("synthetic camera: no capture yet to take more frames of")
+        return self._render(self.last_C, n)
+
+    def _render(self, C: np.ndarray, n: int) -> Capture:
         moved = self._mesh.copy()
         moved.apply_transform(C)
         meshes = [moved, *_support(self._mesh)]
         frames = [self._camera.render(meshes, self.T_base_camera, self._rng) for _ in range(n)]
-        self.last_C = C
         self.captures += 1
         meta = {"source": self.name, "part": self.part, "C_true": C.tolist()}
         return Capture(check_frames(frames, self.name), self.T_base_camera.copy(), meta)

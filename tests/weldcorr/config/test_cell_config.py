@@ -11,6 +11,7 @@ from weldcorr.config.cell import (
     load_cell_config,
     model_path,
     pipeline_for,
+    retry_pipeline_for,
     validate_cell,
 )
 from weldcorr.errors import ConfigError
@@ -148,6 +149,26 @@ def test_pipeline_overrides_merge_over_defaults():
     assert pc["gates"]["max_rmse_mm"] == 1.5  # the part's own override wins
     assert pc["filters"]["voxel"] == base["filters"]["voxel"]  # the rest keeps the defaults
     assert pc["registration"] == base["registration"]
+
+
+def test_retry_limits_are_never_looser_than_the_parts_own(monkeypatch):
+    cfg = load_cell_config(None, gates={"max_uncertainty_deg": 0.03, "max_uncertainty_mm": 0.2},
+                           retry={"max_uncertainty_deg": 0.035, "max_uncertainty_mm": 0.1})
+    first, retry = pipeline_for(cfg, "bracket"), retry_pipeline_for(cfg, "bracket")
+    assert (retry.gates.max_uncertainty_deg, retry.gates.max_uncertainty_mm) == (0.03, 0.1)
+    assert (first.gates.max_uncertainty_deg, first.gates.max_uncertainty_mm) == (0.03, 0.2)
+    assert retry.gates.min_fitness == first.gates.min_fitness  # every other gate as configured
+    assert retry.registration == first.registration
+    default = load_cell_config(None).retry
+    assert (default.frames, default.max_uncertainty_deg, default.max_uncertainty_mm) == (
+        5, 0.035, 0.14)
+    monkeypatch.setenv("WELDCORR_RETRY__FRAMES", "0")
+    assert load_cell_config(None).retry.frames == 0
+    monkeypatch.delenv("WELDCORR_RETRY__FRAMES")
+    with pytest.raises(ConfigError) as err:
+        load_cell_config(None, retry={"frames": -1, "max_uncertainty_deg": 0, "tries": 2})
+    text = str(err.value)
+    assert "retry.frames" in text and "retry.max_uncertainty_deg" in text and "retry.tries" in text
 
 
 def test_bad_pipeline_overrides_and_missing_files_fail_validation(tmp_path):

@@ -44,6 +44,22 @@ def test_synthetic_seed_is_repeatable():
     assert np.array_equal(np.isnan(a.frames[0]), np.isnan(b.frames[0]))
 
 
+def test_synthetic_more_renders_the_same_placement_again():
+    src = open_source(load_cell_config(None, camera={"seed": 5}))
+    with pytest.raises(InputError, match="no capture yet"):
+        src.more(1)
+    first = src.capture(2)
+    more = src.more(2)
+    assert np.allclose(more.meta["C_true"], first.meta["C_true"])  # the part did not move
+    assert np.allclose(more.T_base_camera, first.T_base_camera)
+    a, b = first.frames[0], more.frames[0]
+    both = np.isfinite(a).all(axis=2) & np.isfinite(b).all(axis=2)
+    d = np.abs(a[both][:, 2] - b[both][:, 2])
+    assert 0 < np.median(d) < 0.01  # new noise, the same scene
+    moved = src.capture(1)
+    assert not np.allclose(moved.meta["C_true"], first.meta["C_true"])
+
+
 def test_files_source_replays_a_scene_folder(tmp_path):
     from cad.scene import random_displacement, write_scene
 
@@ -60,6 +76,7 @@ def test_files_source_replays_a_scene_folder(tmp_path):
     assert np.allclose(cap.meta["C_true"], C)
     # wraps around: the next capture starts at frame 2 and continues at frame 0
     assert src.capture(2).meta["files"] == ["frame_002.npy", "frame_000.npy"]
+    assert src.more(1).meta["files"] == ["frame_001.npy"]  # more of the folder's one scene
     assert src.describe()["files"] == 3
 
 

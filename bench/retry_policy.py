@@ -1,0 +1,173 @@
+"""More frames when uncertain: what the cell's retry (``[retry]``) makes of benchmark scenes.
+
+A cycle whose correction is refused only as uncertain (``weldcorr.gates``: the uncertainty gate
+is the only one failed, with finite figures) takes more frames of the same scene and aligns all
+of them under tighter uncertainty limits. This script replays that policy from two
+``pose_bench.py`` runs of the same seed, one with the capture's frames and one with more
+(``--frames 10``): the benchmark renders a scene's frames in order from its seed, so the first
+run's frames are the first frames of the second's (checked on the cached scenes when both
+folders are there). Per scene: the first run's result when it is accepted; the second run's, under
+``--deg`` / ``--mm``, when the first was refused only as uncertain; refused otherwise.
+
+    .venv/bin/python bench/pose_bench.py --sets global,stress --seed N --out G5
+    .venv/bin/python bench/pose_bench.py --sets global,stress --seed N --frames 10 --out G10
+    .venv/bin/python bench/retry_policy.py G5/pose_bench.json:G10/pose_bench.json [...] \
+        --deg 0.035 --mm 0.14
+
+The second run's gates used the default limits, so ``--deg`` / ``--mm`` may only tighten them
+(as in ``uncertainty_sweep.py``); where a tighter limit would have sent a local result on to the
+global search, the replay keeps the local one refused. Prints, for the ±50 mm (``local``) and
+±150 mm (``global``, ``stress``) sets, the scenes in target and accepted outside it with the
+first frames alone and with the retry, and the issue-4 verdict (every ±50 mm scene in target, at
+least 95 % of the ±150 mm ones, none accepted outside); ``--json`` prints the figures instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from uncertainty_sweep import LOCAL_SETS, WIDE_SETS, WIDE_SHARE, in_target, load_rows  # noqa: E402
+
+from weldcorr.config.cell import RetryConfig  # noqa: E402
+from weldcorr.gates import UNCERTAIN_PREFIX  # noqa: E402
+
+_RETRY = RetryConfig()
+
+
+def uncertain_only(scene: dict) -> bool:
+    """Refused, and only by the uncertainty limit (what ``Verdict.uncertain_only`` says)."""
+    reasons = scene["reasons"]
+    return (not scene["accepted"] and len(reasons) == 1
+            and reasons[0].startswith(UNCERTAIN_PREFIX))
+
+
+def _frames_match(first: Path, more: Path, name: str, seed: int, n: int) -> bool | None:
+    """Whether the first ``n`` cached frames of scene ``name`` agree in both runs (None: a
+    folder is missing, nothing to check)."""
+    a = first.parent / f"scenes_seed{seed}" / name
+    b = more.parent / f"scenes_seed{seed}" / name
+    if not (a.is_dir() and b.is_dir()):
+        return None
+    for i in range(n):
+        fa, fb = a / f"frame_{i:03d}.npy", b / f"frame_{i:03d}.npy"
+        if not (fa.is_file() and fb.is_file()):
+            return False
+        if not np.array_equal(np.load(fa), np.load(fb), equal_nan=True):
+            return False
+    return True
+
+
+def pair_runs(first: Path, more: Path) -> list[tuple[dict, dict]]:
+    """The scenes of two runs of one seed, paired by name; SystemExit when they do not fit."""
+    meta = []
+    for path in (first, more):
+        try:
+            data = json.loads(path.read_text())
+            meta.append((int(data["seed"]), data.get("frames")))
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise SystemExit(f"{path}: not a pose_bench.json ({type(exc).__name__}: {exc})"
+                             ) from None
+    (seed_a, n_a), (seed_b, n_b) = meta
+    if seed_a != seed_b:
+        raise SystemExit(f"{first} is seed {seed_a}, {more} seed {seed_b}: pair runs of one seed")
+    if n_a is not None and n_b is not None and n_b <= n_a:
+        raise SystemExit(f"{more} has {n_b} frames per scene, not more than {first}'s {n_a}")
+    a = {s["name"]: s for s in load_rows([first])}
+    b = {s["name"]: s for s in load_rows([more])}
+    missing = sorted(set(a) - set(b))
+    if missing:
+        raise SystemExit(f"{more} lacks {len(missing)} scene(s) of {first}, e.g. {missing[0]}")
+    n_check = n_a if n_a is not None else 5
+    for name in a:
+        if _frames_match(first, more, name, seed_a, n_check) is False:
+            raise SystemExit(f"scene {name} of seed {seed_a}: the first {n_check} frames differ "
+                             f"between {first.parent} and {more.parent} (not the same capture)")
+    return [(a[name], b[name]) for name in sorted(a)]
+
+
+def replay(pairs: list[tuple[dict, dict]], deg: float, mm: float) -> list[dict]:
+    """Per scene: ``first`` (in target / outside / refused with the first frames alone),
+    ``retried`` and ``policy`` (the same with the retry)."""
+    out = []
+    for a, b in pairs:
+        first = ("in" if in_target(a) else "outside") if a["accepted"] else "refused"
+        retried = uncertain_only(a)
+        policy = first
+        if retried:
+            ok = b["accepted"] and b["sigma_deg"] <= deg and b["sigma_mm"] <= mm
+            policy = ("in" if in_target(b) else "outside") if ok else "refused"
+        out.append({"name": a["name"], "set": a["set"], "first": first, "retried": retried,
+                    "policy": policy, "retry_sigma_deg": b["sigma_deg"],
+                    "retry_sigma_mm": b["sigma_mm"]})
+    return out
+
+
+def summarize(rows: list[dict]) -> dict:
+    """Counts per set group, with the issue-4 verdict for the first frames and for the retry."""
+    out: dict = {}
+    for group, sets in (("local", LOCAL_SETS), ("wide", WIDE_SETS)):
+        g = [r for r in rows if r["set"] in sets]
+        out[group] = {"scenes": len(g), "retried": sum(r["retried"] for r in g)}
+        for key in ("first", "policy"):
+            out[group][key] = {k: sum(r[key] == k for r in g) for k in ("in", "outside",
+                                                                        "refused")}
+    for key in ("first", "policy"):
+        loc, wide = out["local"], out["wide"]
+        share = wide[key]["in"] / wide["scenes"] if wide["scenes"] else None
+        out[f"{key}_wide_share"] = share
+        out[f"{key}_meets_targets"] = bool(
+            loc["scenes"] and wide["scenes"] and loc[key]["in"] == loc["scenes"]
+            and wide[key]["outside"] == 0 and share >= WIDE_SHARE)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("pairs", nargs="+", help="FIRST/pose_bench.json:MORE/pose_bench.json")
+    ap.add_argument("--deg", type=float, default=_RETRY.max_uncertainty_deg,
+                    help="rotation limit of the retry (deg, 1 sigma)")
+    ap.add_argument("--mm", type=float, default=_RETRY.max_uncertainty_mm,
+                    help="vertex RMS limit of the retry (mm, 1 sigma)")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    if not (args.deg > 0 and args.mm > 0):
+        raise SystemExit("--deg and --mm must be positive")
+    pairs = []
+    for text in args.pairs:
+        first, sep, more = text.partition(":")
+        if not sep or not first or not more:
+            raise SystemExit(f"{text!r}: expected FIRST/pose_bench.json:MORE/pose_bench.json")
+        pairs += pair_runs(Path(first), Path(more))
+    rows = replay(pairs, args.deg, args.mm)
+    summary = summarize(rows)
+    if args.json:
+        print(json.dumps({"deg": args.deg, "mm": args.mm, "summary": summary, "scenes": rows},
+                         indent=1))
+        return 0
+    print(f"retry limits {args.deg:g} deg / {args.mm:g} mm; {len(rows)} scenes")
+    for group in ("local", "wide"):
+        s = summary[group]
+        for key, label in (("first", "first frames"), ("policy", "with the retry")):
+            c = s[key]
+            share = f"{100 * c['in'] / s['scenes']:.1f} %" if s["scenes"] else "-"
+            print(f"  {group:5s} {label:15s} {c['in']:4d} / {s['scenes']:<4d} in target "
+                  f"({share}), {c['outside']} accepted outside, {c['refused']} refused")
+        print(f"  {group:5s} retried: {s['retried']}")
+    for r in rows:
+        if r["policy"] == "outside":
+            how = "retried" if r["retried"] else "first frames"
+            print(f"  outside with the retry: {r['name']} ({how})")
+    for key, label in (("first", "first frames"), ("policy", "with the retry")):
+        verdict = "met" if summary[key + "_meets_targets"] else "not met"
+        print(f"issue-4 targets, {label}: {verdict}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

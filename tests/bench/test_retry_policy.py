@@ -1,0 +1,86 @@
+"""bench/retry_policy.py on real files: the cell's retry replayed from a run with the capture's
+frames and one with more; runs that are not the same captures are refused in one line."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from weldcorr.gates import UNCERTAIN_PREFIX
+
+SCRIPT = Path(__file__).resolve().parents[2] / "bench" / "retry_policy.py"
+UNCERTAIN = UNCERTAIN_PREFIX + "0.170 mm RMS over the part (max 0.14 mm), one standard deviation"
+
+
+def _scene(name, accepted, mean, s_mm, s_deg=0.02, set_name="global", reasons=None):
+    return {"name": name, "set": set_name, "truth_present": True, "accepted": accepted,
+            "reasons": reasons if reasons is not None else ([] if accepted else [UNCERTAIN]),
+            "mean_mm": mean, "max_mm": 1.5 * mean, "rot_deg": 0.02, "sigma_mm": s_mm,
+            "sigma_deg": s_deg}
+
+
+def _write(folder: Path, seed: int, frames: int, scenes: list[dict]) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "pose_bench.json"
+    path.write_text(json.dumps({"seed": seed, "frames": frames, "scenes": scenes}))
+    return path
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_retry_takes_the_longer_capture_only_where_the_first_was_uncertain(tmp_path):
+    first = [
+        _scene("a", True, 0.05, 0.05),                      # accepted at once
+        _scene("b", False, 0.10, 0.17),                     # uncertain, fine with more frames
+        _scene("c", False, 0.20, 0.17),                     # uncertain, still too loose after
+        _scene("d", False, 0.40, 0.17),                     # uncertain; more frames: accepted off
+        _scene("e", False, 3.00, 0.10, reasons=["fitness 0.4 < min 0.7", UNCERTAIN]),
+        _scene("l", True, 0.05, 0.05, set_name="local"),
+    ]
+    more = [
+        _scene("a", True, 9.0, 0.01),                       # never looked at: the first stood
+        _scene("b", True, 0.08, 0.12),
+        _scene("c", True, 0.10, 0.15),                      # over --mm 0.14: refused
+        _scene("d", True, 0.35, 0.13),
+        _scene("e", True, 0.05, 0.05),                      # another gate failed first: no retry
+        _scene("l", True, 0.05, 0.05, set_name="local"),
+    ]
+    a = _write(tmp_path / "g5", 21, 5, first)
+    b = _write(tmp_path / "g10", 21, 10, more)
+    out = _run(f"{a}:{b}", "--mm", "0.14", "--json")
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout)
+    by = {r["name"]: r for r in res["scenes"]}
+    assert [by[n]["retried"] for n in "abcde"] == [False, True, True, True, False]
+    assert [by[n]["policy"] for n in "abcde"] == ["in", "in", "refused", "outside", "refused"]
+    wide = res["summary"]["wide"]
+    assert wide["first"] == {"in": 1, "outside": 0, "refused": 4}
+    assert wide["policy"] == {"in": 2, "outside": 1, "refused": 2} and wide["retried"] == 3
+    assert res["summary"]["policy_meets_targets"] is False  # one accepted outside
+    text = _run(f"{a}:{b}")
+    assert "outside with the retry: d (retried)" in text.stdout
+
+
+def test_runs_that_are_not_the_same_captures_are_refused(tmp_path):
+    rows = [_scene("x", True, 0.1, 0.05)]
+    a = _write(tmp_path / "a", 1, 5, rows)
+    out = _run(f"{a}:{_write(tmp_path / 'b', 2, 10, rows)}")
+    assert out.returncode != 0 and "pair runs of one seed" in out.stderr
+    out = _run(f"{a}:{_write(tmp_path / 'c', 1, 5, rows)}")
+    assert "not more than" in out.stderr and "Traceback" not in out.stderr
+    # cached frames that differ: not the first frames of the longer capture
+    d = _write(tmp_path / "d", 1, 10, rows)
+    for folder, value in ((a.parent, 1.0), (d.parent, 2.0)):
+        scene = folder / "scenes_seed1" / "x"
+        scene.mkdir(parents=True)
+        for i in range(10 if folder == d.parent else 5):
+            np.save(scene / f"frame_{i:03d}.npy", np.full((2, 2, 3), value, np.float32))
+    out = _run(f"{a}:{d}")
+    assert out.returncode != 0 and "frames differ" in out.stderr
+    out = _run("no-colon-here.json")
+    assert "expected FIRST" in out.stderr and "Traceback" not in out.stderr

@@ -1,0 +1,113 @@
+"""A cycle refused only as uncertain takes more frames of the same scene (``[retry]``): real
+uvicorn, the real synthetic camera and a real fake controller over TCP."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tests.weldcorr.service.conftest import (
+    AUTH_OP,
+    AUTH_VIEW,
+    TEST_GATES,
+    live_service,
+    make_config,
+)
+
+
+def _first_sigma_mm(tmp_path, port) -> float:
+    """The predicted RMS (mm) of the first cycle of the seeded synthetic camera, gates open."""
+    cfg = make_config(tmp_path / "probe", port, retry={"frames": 0})
+    with live_service(cfg) as live:
+        body = live.http.post("/cycle", json={}, headers=AUTH_OP).json()
+    assert body["retry"] is None and body["alignment"]["accepted"], body["note"]
+    return body["alignment"]["result"]["quality"]["uncertainty"]["vertex_rms_mm"]
+
+
+def test_uncertain_cycle_is_retried_with_more_frames_and_sent(tmp_path, fake_controller):
+    sigma = _first_sigma_mm(tmp_path, fake_controller.port)
+    # Between the first capture's prediction and what twice the frames give (about 0.72 of it
+    # with 3 + 3 frames): the first alignment is refused as uncertain, the second is accepted.
+    gates = {**TEST_GATES, "max_uncertainty_mm": 0.85 * sigma}
+    cfg = make_config(tmp_path / "d", fake_controller.port, gates=gates, retry={"frames": 3})
+    with live_service(cfg) as live:
+        out = live.http.post("/cycle", json={"send": True}, headers=AUTH_OP)
+        assert out.status_code == 200, out.text
+        body = out.json()
+        retry = body["retry"]
+        assert retry is not None and retry["frames_added"] == 3, body["note"]
+        assert len(retry["reasons"]) == 1 and retry["reasons"][0].startswith("uncertain: ")
+        first = live.http.get(f"/alignments/{retry['alignment_id']}", headers=AUTH_VIEW).json()
+        assert not first["accepted"] and first["send_state"] == "not_sent"
+        assert first["capture_id"] == retry["capture_id"]
+        # the alignment that was sent is of a new capture holding the first frames and 3 more
+        cap = body["capture"]
+        assert cap["id"] != retry["capture_id"] and cap["n_frames"] == 6
+        row = live.runtime.capture_row(cap["id"])
+        assert row["meta"]["extends_capture"] == retry["capture_id"]
+        assert row["meta"]["frames_added"] == 3
+        store = live.runtime.store
+        before, both = store.frames(retry["capture_id"]), store.frames(cap["id"])
+        for a, b in zip(before, both[:3], strict=True):
+            assert np.array_equal(a, b, equal_nan=True)
+        assert not np.array_equal(both[3], both[0], equal_nan=True)  # new frames, new noise
+        a = body["alignment"]
+        assert a["accepted"] and a["capture_id"] == cap["id"]
+        assert a["result"]["quality"]["uncertainty"]["vertex_rms_mm"] < 0.85 * sigma
+        assert body["sent"] and fake_controller.store.get("CORR_SEQ") == 1
+        assert body["note"].startswith("3 more frames after alignment")
+        C = np.asarray(a["result"]["correction"]["matrix"])
+        C_true = live.runtime.source.last_C
+        assert np.abs(C[:3, 3] - C_true[:3, 3]).max() < 0.005
+        hist = live.http.get("/history", headers=AUTH_VIEW).json()
+        assert hist["count"] == 2  # both alignments are on record
+
+
+def test_retry_still_uncertain_is_not_sent(tmp_path, fake_controller):
+    gates = {**TEST_GATES, "max_uncertainty_mm": 0.001}
+    cfg = make_config(tmp_path / "d", fake_controller.port, gates=gates, retry={"frames": 2})
+    with live_service(cfg) as live:
+        body = live.http.post("/cycle", json={"send": True}, headers=AUTH_OP).json()
+        assert body["retry"] is not None and body["capture"]["n_frames"] == 5
+        assert not body["alignment"]["accepted"] and body["sent"] is False
+        assert "not sent: rejected by the gates: uncertain" in body["note"]
+        assert live.http.get("/history", headers=AUTH_VIEW).json()["count"] == 2
+    assert fake_controller.store.get("CORR_SEQ") == 0
+    assert len(fake_controller.write_log) == 0
+
+
+def test_no_retry_when_another_gate_fails_or_retry_is_off(tmp_path, fake_controller):
+    # a gate that more frames cannot change: one capture, one alignment, nothing sent
+    gates = {**TEST_GATES, "max_uncertainty_mm": 0.001, "max_translation_mm": 0.001}
+    cfg = make_config(tmp_path / "a", fake_controller.port, gates=gates, retry={"frames": 5})
+    with live_service(cfg) as live:
+        body = live.http.post("/cycle", json={"send": True}, headers=AUTH_OP).json()
+        assert body["retry"] is None and body["capture"]["n_frames"] == 3
+        assert len(body["alignment"]["result"]["reasons"]) == 2
+        assert live.http.get("/history", headers=AUTH_VIEW).json()["count"] == 1
+    cfg = make_config(tmp_path / "b", fake_controller.port,
+                      gates={**TEST_GATES, "max_uncertainty_mm": 0.001}, retry={"frames": 0})
+    with live_service(cfg) as live:
+        body = live.http.post("/cycle", json={"send": True}, headers=AUTH_OP).json()
+        assert body["retry"] is None and not body["sent"]
+        assert body["alignment"]["result"]["reasons"][0].startswith("uncertain: ")
+    assert len(fake_controller.write_log) == 0
+
+
+def test_an_extended_capture_is_judged_under_the_retry_limits_however_it_is_aligned(
+        tmp_path, fake_controller):
+    sigma = _first_sigma_mm(tmp_path, fake_controller.port)
+    gates = {**TEST_GATES, "max_uncertainty_mm": round(0.85 * sigma, 4)}
+    tight = round(0.3 * sigma, 4)
+    cfg = make_config(tmp_path / "d", fake_controller.port, gates=gates,
+                      retry={"frames": 3, "max_uncertainty_mm": tight})
+    with live_service(cfg) as live:
+        body = live.http.post("/cycle", json={"send": True}, headers=AUTH_OP).json()
+        assert body["retry"] is not None and not body["sent"]
+        assert f"(max {gates['max_uncertainty_mm']:g} mm)" in body["retry"]["reasons"][0]
+        assert f"(max {tight:g} mm)" in body["alignment"]["result"]["reasons"][0]
+        # the combined capture aligned again through POST /alignments: the same retry limit
+        again = live.http.post("/alignments", json={"capture_id": body["capture"]["id"]},
+                               headers=AUTH_OP).json()
+        assert not again["accepted"]
+        assert f"(max {tight:g} mm)" in again["result"]["reasons"][0]
+    assert len(fake_controller.write_log) == 0
