@@ -322,23 +322,27 @@ def refine_along_rays(
     ``weldcorr.frames.neighbour_rays``) let the part say where each neighbour's ray ends.
     ``returns`` (optional, (N,), at least 1) how many frames each point averages (default 1
     each).
-    Returns (T, iterations, converged): a fit still moving after ``cfg.ray_iterations`` goes
-    on once more from where it stopped, its points (near the part, beside a step) chosen anew
-    there (a ±150 mm tframe started 1.5 mm off was still crawling across its web at the limit,
-    0.39 mm off; once more, it settles 0.05 mm off); converged is False when that did not
-    settle either, and T is unchanged with too few pairs.
+    The points near the part, and those beside a step, are chosen at the pose a round of
+    Gauss-Newton steps starts from. A second round starts where the first ended, its points
+    chosen anew there: judged at a start 0.7 mm off, the depth steps put a ±150 mm tframe's
+    optimum 0.54 mm off its true pose across its web, and chosen anew at that pose 0.14 mm
+    (seed-22 tframe 048). A fit still moving at the end of the first round (a tframe started
+    1.5 mm off was still crawling across its web at ``cfg.ray_iterations``, 0.39 mm off) settles
+    in the second the same way (0.05 mm off).
+    Returns (T, iterations of both rounds, converged: whether the second round settled); T is
+    unchanged with too few pairs.
     """
     T = np.asarray(T_init, dtype=float)
     rays = _Rays(surface, scene_pts, viewpoint, T, cfg, neighbours, returns, neighbour_rays)
     if len(rays) < 20:
         return T, 0, False
     T, it, converged, moving = _iterate(rays, T, cfg)
-    if moving:  # still moving at the iteration limit: once more from there, points chosen anew
-        again = _Rays(surface, scene_pts, viewpoint, T, cfg, neighbours, returns, neighbour_rays)
-        if len(again) >= 20:
+    again = _Rays(surface, scene_pts, viewpoint, T, cfg, neighbours, returns, neighbour_rays)
+    if len(again) >= 20:  # once more from there, the points chosen anew
+        if moving:
             log.debug("ray refinement: not settled after %d iterations, once more", it)
-            T, more, converged, _ = _iterate(again, T, cfg)
-            it += more
+        T, more, converged, _ = _iterate(again, T, cfg)
+        it += more
     return T, it, converged
 
 

@@ -245,6 +245,41 @@ def test_points_beside_a_depth_step_are_left_out():
         refine_along_rays(surface, pts, eye, np.eye(4), cfg, nb[:10])
 
 
+def test_the_second_round_judges_the_depth_steps_where_the_first_ended():
+    """A block seen alone (nothing returns beside it), its outline pixels pushed 1.5 mm back
+    along their rays. Only the part, where the fit puts it, says those pixels lie beside a step
+    (their neighbours' rays miss it). Judged at a start 1 mm off, the part still covers some of
+    those rays, so the first round keeps mixed pixels and ends 7-30 um off; the second round,
+    judging at that pose, leaves them out and ends where a start at the truth ends."""
+    from cad.camera import DepthCamera, Intrinsics, look_at
+    from weldcorr.frames import nearest_neighbours, neighbour_rays
+
+    K = Intrinsics(320, 240, 228.4, 228.4, 159.5, 119.5)
+    block = trimesh.creation.box(extents=(0.2, 0.12, 0.1))
+    block.apply_translation((0.0, 0.0, 0.05))
+    eye = np.array([-0.45, -0.2, 0.8])
+    T_bc = look_at(eye, np.array([0.0, 0.0, 0.05]))
+    frame = DepthCamera(K).render([block], T_bc)  # exact ranges, NaN beside the block
+    seen = np.isfinite(frame).all(axis=2)
+    pad = np.pad(seen, 1, constant_values=False)
+    outline = seen & ~(pad[:-2, 1:-1] & pad[2:, 1:-1] & pad[1:-1, :-2] & pad[1:-1, 2:])
+    r = np.linalg.norm(frame, axis=2)
+    mixed = frame.copy()
+    mixed[outline] *= ((r[outline] + 0.0015) / r[outline])[:, None]
+    pix = np.flatnonzero(seen.ravel())
+    pts = mixed.reshape(-1, 3)[pix] @ T_bc[:3, :3].T + T_bc[:3, 3]
+    nb = nearest_neighbours([mixed], pix) @ T_bc[:3, :3].T + T_bc[:3, 3]
+    nd = neighbour_rays(seen.shape, pix, K.fx, K.fy, K.cx, K.cy) @ T_bc[:3, :3].T
+    surface, cfg = MeshSurface.of(block), RegistrationConfig()
+    assert outline.sum() > 100
+    for shift in ((0.0, 0.001, 0.0), (0.0, -0.001, 0.0), (0.001, 0.0, 0.0)):
+        start = np.eye(4)
+        start[:3, 3] = shift
+        T, iterations, converged = refine_along_rays(surface, pts, eye, start, cfg, nb, None, nd)
+        assert converged and iterations >= 2
+        assert vertex_errors(block.vertices, np.eye(4), T).max() < 1e-6, shift
+
+
 def test_beside_step_flags_a_surface_behind_not_one_face_at_grazing_incidence():
     from weldcorr.registration.rays import beside_step
 
