@@ -119,6 +119,10 @@ class CellRuntime:
         cap = self.source.more(n)  # type: ignore[attr-defined] - checked by _retry_frames
         from weldcorr.sources.base import check_frames
 
+        for i, f in enumerate(cap.frames):  # a camera that replays frames adds no information
+            if any(np.array_equal(f, g, equal_nan=True) for g in first):
+                raise InputError(f"{self.source.name}: more frame {i} repeats a frame of capture "
+                                 f"{cid}; not a new frame of the scene")
         frames = check_frames([*first, *cap.frames], f"{self.source.name} (capture {cid} + more)")
         T = cap.T_base_camera if cap.T_base_camera is not None else self.capture_row(cid)[
             "T_base_camera"]
@@ -263,10 +267,15 @@ class CellRuntime:
                          "%d more frames of the same scene", aid, cid, more)
                 try:
                     cid = await self._run(self._more_job, who.name, cid, more)
-                    aid = await self._run(self._align_job, who.name, cid, name)
-                except BaseException:
-                    self._schedule_preview(first_aid)
-                    raise
+                except InputError as exc:  # no more frames to be had: the refusal stands
+                    log.warning("cycle: no retry of alignment %d: %s", aid, exc)
+                    retry = None
+                else:
+                    try:
+                        aid = await self._run(self._align_job, who.name, cid, name)
+                    except BaseException:
+                        self._schedule_preview(first_aid)
+                        raise
         try:
             return await self._finish_cycle(who, cid, aid, send, retry)
         finally:  # the pictures after the send: a PLC cycle does not wait for them

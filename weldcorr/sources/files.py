@@ -4,7 +4,7 @@ The folder holds frame files matching a pattern (default ``frame_*.npy``: (H, W,
 camera coordinates, metres, NaN = no return; the layout ``weldcorr scene`` writes) and optionally a
 ``calibration.json`` (``T_base_camera``) and ``ground_truth.json`` (the true C, for tests). A
 capture of ``n`` frames takes the next ``n`` files in name order and wraps around at the end
-(``more`` takes the next ones too: the folder is taken as one scene).
+(``more`` takes the next ones the last capture did not use: the folder is taken as one scene).
 Other formats (.pcd, .ply) go through ``weldcorr.frames`` when the pattern selects them.
 """
 
@@ -34,6 +34,7 @@ class FilesSource:
             raise ConfigError(f"camera.folder: {self.folder} is not a folder")
         self.pattern = pattern
         self._next = 0
+        self._used: list[str] = []  # the files of the last capture and of ``more`` since
         self.captures = 0
 
     @classmethod
@@ -64,6 +65,10 @@ class FilesSource:
             raise InputError(f"files source: no files matching {self.pattern!r} in {self.folder}")
         picked = [files[(self._next + i) % len(files)] for i in range(min(n, len(files)))]
         self._next = (self._next + len(picked)) % len(files)
+        self._used = [p.name for p in picked]
+        return self._capture_of(picked)
+
+    def _capture_of(self, picked: list[Path]) -> Capture:
         frames = [_read_frame(p) for p in picked]
         meta: dict[str, Any] = {"source": self.name, "files": [p.name for p in picked]}
         truth = self.folder / "ground_truth.json"
@@ -74,8 +79,18 @@ class FilesSource:
         return Capture(checked, self._calibration(), meta)
 
     def more(self, n: int) -> Capture:
-        """The next ``n`` files: a folder holds one scene's frames, in order."""
-        return self.capture(n)
+        """Up to ``n`` more files of the folder (its one scene) that the last capture and the
+        ``more`` calls since have not used; InputError when none is left (never a file twice)."""
+        files = self.files()
+        used = set(self._used)
+        fresh = [files[(self._next + i) % len(files)] for i in range(len(files))] if files else []
+        picked = [p for p in fresh if p.name not in used][:n]
+        if not picked:
+            raise InputError(f"files source: no frames left in {self.folder} that the capture "
+                             f"has not used ({len(files)} files)")
+        self._next = (files.index(picked[-1]) + 1) % len(files)
+        self._used += [p.name for p in picked]
+        return self._capture_of(picked)
 
     def _calibration(self) -> np.ndarray | None:
         path = self.folder / "calibration.json"

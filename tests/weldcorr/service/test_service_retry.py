@@ -111,3 +111,63 @@ def test_an_extended_capture_is_judged_under_the_retry_limits_however_it_is_alig
         assert not again["accepted"]
         assert f"(max {tight:g} mm)" in again["result"]["reasons"][0]
     assert len(fake_controller.write_log) == 0
+
+
+def test_no_retry_when_the_camera_has_no_new_frames_of_the_scene(tmp_path, fake_controller):
+    """A files folder of 3 frames: the capture takes all 3, so there is nothing more to take;
+    the refusal stands (never the same frames twice, which would only look more precise)."""
+    from cad.scene import displacement, write_scene
+
+    scene = write_scene(tmp_path / "scene", part="bracket",
+                        C=displacement(0.01, 0.0, 0.0, 0.05), n_frames=3, seed=4)
+    cfg = make_config(tmp_path / "d", fake_controller.port,
+                      gates={**TEST_GATES, "max_uncertainty_mm": 0.001}, retry={"frames": 3},
+                      camera={"source": "files", "folder": str(scene)})
+    with live_service(cfg) as live:
+        out = live.http.post("/cycle", json={"frames": 3, "send": True}, headers=AUTH_OP)
+        assert out.status_code == 200, out.text
+        body = out.json()
+        assert body["retry"] is None and body["capture"]["n_frames"] == 3
+        assert body["alignment"]["result"]["reasons"][0].startswith("uncertain: ")
+        assert not body["sent"]
+        assert live.http.get("/history", headers=AUTH_VIEW).json()["count"] == 1
+    assert len(fake_controller.write_log) == 0
+
+
+class ReplayCamera:
+    """A camera of our own (the extension point) whose ``more`` hands back the frames it took:
+    the synthetic camera underneath, its last capture replayed."""
+
+    name = "replay"
+
+    def __init__(self, cfg) -> None:
+        from weldcorr.sources.synthetic import SyntheticSource
+
+        self._inner = SyntheticSource.from_config(cfg)
+        self.T_base_camera = self._inner.T_base_camera
+        self._last = None
+
+    def capture(self, n):
+        self._last = self._inner.capture(n)
+        return self._last
+
+    def more(self, n):
+        return self._last
+
+    def describe(self):
+        return {"source": self.name}
+
+    def close(self):
+        return None
+
+
+def test_frames_handed_back_twice_are_no_retry(tmp_path, fake_controller):
+    cfg = make_config(tmp_path / "d", fake_controller.port,
+                      gates={**TEST_GATES, "max_uncertainty_mm": 0.001}, retry={"frames": 3},
+                      camera={"source": f"{__name__}:ReplayCamera"})
+    with live_service(cfg) as live:
+        body = live.http.post("/cycle", json={"send": True}, headers=AUTH_OP).json()
+        assert body["retry"] is None and body["capture"]["n_frames"] == 3
+        assert not body["sent"]
+        assert live.http.get("/history", headers=AUTH_VIEW).json()["count"] == 1
+    assert len(fake_controller.write_log) == 0

@@ -77,6 +77,8 @@ def test_files_source_replays_a_scene_folder(tmp_path):
     # wraps around: the next capture starts at frame 2 and continues at frame 0
     assert src.capture(2).meta["files"] == ["frame_002.npy", "frame_000.npy"]
     assert src.more(1).meta["files"] == ["frame_001.npy"]  # more of the folder's one scene
+    with pytest.raises(InputError, match="no frames left"):  # never a frame twice
+        src.more(1)
     assert src.describe()["files"] == 3
 
 
