@@ -31,6 +31,7 @@ from weldcorr.service.auth import Principal, TokenTable, generated_token
 from weldcorr.service.controller import ControllerLink, controller_error
 from weldcorr.service.store import Store
 from weldcorr.sources import CameraSource, open_source
+from weldcorr.sources.base import check_frames
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -117,8 +118,6 @@ class CellRuntime:
         """A new capture: capture ``cid``'s frames and ``n`` more of the same scene."""
         first = self.store.frames(cid)
         cap = self.source.more(n)  # type: ignore[attr-defined] - checked by _retry_frames
-        from weldcorr.sources.base import check_frames
-
         for i, f in enumerate(cap.frames):  # a camera that replays frames adds no information
             if any(np.array_equal(f, g, equal_nan=True) for g in first):
                 raise InputError(f"{self.source.name}: more frame {i} repeats a frame of capture "
@@ -256,32 +255,28 @@ class CellRuntime:
         n = n or self.cfg.camera.frames
         name = self.part_name(part)
         retry: dict[str, Any] | None = None
-        with self._admit(f"cycle ({name}) for {who.name}"):
-            cid = await self._run(self._capture_job, who.name, n)
-            aid = first_aid = await self._run(self._align_job, who.name, cid, name)
-            more = self._retry_frames(aid)
-            if more:
-                retry = {"capture_id": cid, "alignment_id": aid, "frames_added": more,
-                         "reasons": list(self.alignment_row(aid)["result"]["reasons"])}
-                log.info("cycle: alignment %d of capture %d was refused only as uncertain; "
-                         "%d more frames of the same scene", aid, cid, more)
-                try:
-                    cid = await self._run(self._more_job, who.name, cid, more)
-                except InputError as exc:  # no more frames to be had: the refusal stands
-                    log.warning("cycle: no retry of alignment %d: %s", aid, exc)
-                    retry = None
-                else:
-                    try:
-                        aid = await self._run(self._align_job, who.name, cid, name)
-                    except BaseException:
-                        self._schedule_preview(first_aid)
-                        raise
+        aid = first_aid = None
         try:
+            with self._admit(f"cycle ({name}) for {who.name}"):
+                cid = await self._run(self._capture_job, who.name, n)
+                aid = first_aid = await self._run(self._align_job, who.name, cid, name)
+                more = self._retry_frames(aid)
+                if more:
+                    retry = {"capture_id": cid, "alignment_id": aid, "frames_added": more,
+                             "reasons": list(self.alignment_row(aid)["result"]["reasons"])}
+                    log.info("cycle: alignment %d of capture %d was refused only as uncertain; "
+                             "%d more frames of the same scene", aid, cid, more)
+                    try:
+                        cid = await self._run(self._more_job, who.name, cid, more)
+                    except InputError as exc:  # no more frames to be had: the refusal stands
+                        log.warning("cycle: no retry of alignment %d: %s", aid, exc)
+                        retry = None
+                    else:
+                        aid = await self._run(self._align_job, who.name, cid, name)
             return await self._finish_cycle(who, cid, aid, send, retry)
         finally:  # the pictures after the send: a PLC cycle does not wait for them
-            self._schedule_preview(aid)
-            if first_aid != aid:
-                self._schedule_preview(first_aid)
+            for done in {aid, first_aid} - {None}:
+                self._schedule_preview(done)
 
     def _retry_frames(self, aid: int) -> int:
         """How many frames to add to alignment ``aid``'s capture: ``retry.frames`` when its

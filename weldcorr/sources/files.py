@@ -82,9 +82,8 @@ class FilesSource:
         """Up to ``n`` more files of the folder (its one scene) that the last capture and the
         ``more`` calls since have not used; InputError when none is left (never a file twice)."""
         files = self.files()
-        used = set(self._used)
-        fresh = [files[(self._next + i) % len(files)] for i in range(len(files))] if files else []
-        picked = [p for p in fresh if p.name not in used][:n]
+        onward = files[self._next:] + files[:self._next]  # in the order capture takes them
+        picked = [p for p in onward if p.name not in self._used][:n]
         if not picked:
             raise InputError(f"files source: no frames left in {self.folder} that the capture "
                              f"has not used ({len(files)} files)")
