@@ -271,7 +271,8 @@ class CellRuntime:
                     except InputError as exc:  # no more frames to be had: the refusal stands
                         log.warning("cycle: no retry of alignment %d: %s", aid, exc)
                         retry = None
-                    else:
+                    else:  # what the source gave, which may be fewer than asked
+                        retry["frames_added"] = self.capture_row(cid)["meta"]["frames_added"]
                         aid = await self._run(self._align_job, who.name, cid, name)
             return await self._finish_cycle(who, cid, aid, send, retry)
         finally:  # the pictures after the send: a PLC cycle does not wait for them

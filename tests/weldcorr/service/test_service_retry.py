@@ -171,3 +171,18 @@ def test_frames_handed_back_twice_are_no_retry(tmp_path, fake_controller):
         assert not body["sent"]
         assert live.http.get("/history", headers=AUTH_VIEW).json()["count"] == 1
     assert len(fake_controller.write_log) == 0
+
+
+def test_the_retry_reports_the_frames_the_camera_gave(tmp_path, fake_controller):
+    """A files folder of 4 frames, 3 per capture, 3 more asked: only 1 is left to take."""
+    from cad.scene import displacement, write_scene
+
+    scene = write_scene(tmp_path / "scene", part="bracket",
+                        C=displacement(0.01, 0.0, 0.0, 0.05), n_frames=4, seed=4)
+    cfg = make_config(tmp_path / "d", fake_controller.port,
+                      gates={**TEST_GATES, "max_uncertainty_mm": 0.001}, retry={"frames": 3},
+                      camera={"source": "files", "folder": str(scene)})
+    with live_service(cfg) as live:
+        body = live.http.post("/cycle", json={"frames": 3}, headers=AUTH_OP).json()
+        assert body["retry"]["frames_added"] == 1 and body["capture"]["n_frames"] == 4
+        assert body["note"].startswith("1 more frames after alignment")
