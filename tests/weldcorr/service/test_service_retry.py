@@ -113,16 +113,21 @@ def test_an_extended_capture_is_judged_under_the_retry_limits_however_it_is_alig
     assert len(fake_controller.write_log) == 0
 
 
-def test_no_retry_when_the_camera_has_no_new_frames_of_the_scene(tmp_path, fake_controller):
-    """A files folder of 3 frames: the capture takes all 3, so there is nothing more to take;
-    the refusal stands (never the same frames twice, which would only look more precise)."""
+def _uncertain_files_cell(tmp_path, port, n_frames):
+    """A cell replaying a folder of ``n_frames`` frames, every correction refused as uncertain,
+    3 more frames asked on a retry."""
     from cad.scene import displacement, write_scene
 
     scene = write_scene(tmp_path / "scene", part="bracket",
-                        C=displacement(0.01, 0.0, 0.0, 0.05), n_frames=3, seed=4)
-    cfg = make_config(tmp_path / "d", fake_controller.port,
-                      gates={**TEST_GATES, "max_uncertainty_mm": 0.001}, retry={"frames": 3},
-                      camera={"source": "files", "folder": str(scene)})
+                        C=displacement(0.01, 0.0, 0.0, 0.05), n_frames=n_frames, seed=4)
+    return make_config(tmp_path / "d", port, gates={**TEST_GATES, "max_uncertainty_mm": 0.001},
+                       retry={"frames": 3}, camera={"source": "files", "folder": str(scene)})
+
+
+def test_no_retry_when_the_camera_has_no_new_frames_of_the_scene(tmp_path, fake_controller):
+    """A files folder of 3 frames: the capture takes all 3, so there is nothing more to take;
+    the refusal stands (never the same frames twice, which would only look more precise)."""
+    cfg = _uncertain_files_cell(tmp_path, fake_controller.port, 3)
     with live_service(cfg) as live:
         out = live.http.post("/cycle", json={"frames": 3, "send": True}, headers=AUTH_OP)
         assert out.status_code == 200, out.text
@@ -175,13 +180,7 @@ def test_frames_handed_back_twice_are_no_retry(tmp_path, fake_controller):
 
 def test_the_retry_reports_the_frames_the_camera_gave(tmp_path, fake_controller):
     """A files folder of 4 frames, 3 per capture, 3 more asked: only 1 is left to take."""
-    from cad.scene import displacement, write_scene
-
-    scene = write_scene(tmp_path / "scene", part="bracket",
-                        C=displacement(0.01, 0.0, 0.0, 0.05), n_frames=4, seed=4)
-    cfg = make_config(tmp_path / "d", fake_controller.port,
-                      gates={**TEST_GATES, "max_uncertainty_mm": 0.001}, retry={"frames": 3},
-                      camera={"source": "files", "folder": str(scene)})
+    cfg = _uncertain_files_cell(tmp_path, fake_controller.port, 4)
     with live_service(cfg) as live:
         body = live.http.post("/cycle", json={"frames": 3}, headers=AUTH_OP).json()
         assert body["retry"]["frames_added"] == 1 and body["capture"]["n_frames"] == 4
