@@ -2,19 +2,22 @@
 
 A cycle whose correction is refused only as uncertain (``weldcorr.gates``: the uncertainty gate
 is the only one failed, with finite figures) takes more frames of the same scene and aligns all
-of them under tighter uncertainty limits. This script replays that policy from two
-``pose_bench.py`` runs of the same seed, one with the capture's frames and one with more
-(``--frames 10``): the benchmark renders a scene's frames in order from its seed, so the first
-run's frames are the first frames of the second's (checked on the cached scenes when both
-folders are there). Per scene: the first run's result when it is accepted; the second run's, under
-``--deg`` / ``--mm``, when the first was refused only as uncertain; refused otherwise.
+of them under tighter uncertainty limits; with ``[retry] rounds`` above 1 it does so again while
+the result is still refused only as uncertain. This script replays that policy from
+``pose_bench.py`` runs of the same seed, one with the capture's frames and one per round with
+more (``--frames 10``, ``--frames 15``): the benchmark renders a scene's frames in order from its
+seed, so each run's frames are the first frames of the next one's (checked on the cached scenes
+when the folders are there). Per scene: the first run's result when it is accepted; else, while
+the last was refused only as uncertain, the next run's, under ``--deg`` / ``--mm``; refused
+otherwise.
 
     .venv/bin/python bench/pose_bench.py --sets global,stress --seed N --out G5
     .venv/bin/python bench/pose_bench.py --sets global,stress --seed N --frames 10 --out G10
     .venv/bin/python bench/retry_policy.py G5/pose_bench.json:G10/pose_bench.json [...] \
         --deg 0.035 --mm 0.14
+    # two rounds: G5/pose_bench.json:G10/pose_bench.json:G15/pose_bench.json
 
-The second run's gates used the default limits, so ``--deg`` / ``--mm`` may only tighten them
+The later runs' gates used the default limits, so ``--deg`` / ``--mm`` may only tighten them
 (as in ``uncertainty_sweep.py``); where a tighter limit would have sent a local result on to the
 global search, the replay keeps the local one refused. Prints, for the ±50 mm (``local``) and
 ±150 mm (``global``, ``stress``) sets, the scenes in target and accepted outside it with the
@@ -63,48 +66,60 @@ def _frames_match(first: Path, more: Path, name: str, seed: int, n: int) -> bool
     return True
 
 
-def pair_runs(first: Path, more: Path) -> list[tuple[dict, dict]]:
-    """The scenes of two runs of one seed, paired by name; SystemExit when they do not fit."""
-    meta = []
-    for path in (first, more):
-        try:
-            data = json.loads(path.read_text())
-            meta.append((int(data["seed"]), data.get("frames")))
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise SystemExit(f"{path}: not a pose_bench.json ({type(exc).__name__}: {exc})"
-                             ) from None
-    (seed_a, n_a), (seed_b, n_b) = meta
-    if seed_a != seed_b:
-        raise SystemExit(f"{first} is seed {seed_a}, {more} seed {seed_b}: pair runs of one seed")
-    if n_a is not None and n_b is not None and n_b <= n_a:
-        raise SystemExit(f"{more} has {n_b} frames per scene, not more than {first}'s {n_a}")
-    a = {s["name"]: s for s in load_rows([first])}
-    b = {s["name"]: s for s in load_rows([more])}
-    missing = sorted(set(a) - set(b))
-    if missing:
-        raise SystemExit(f"{more} lacks {len(missing)} scene(s) of {first}, e.g. {missing[0]}")
-    n_check = n_a if n_a is not None else 5
-    for name in a:
-        if _frames_match(first, more, name, seed_a, n_check) is False:
-            raise SystemExit(f"scene {name} of seed {seed_a}: the first {n_check} frames differ "
-                             f"between {first.parent} and {more.parent} (not the same capture)")
-    return [(a[name], b[name]) for name in sorted(a)]
+def _meta(path: Path) -> tuple[int, int | None]:
+    try:
+        data = json.loads(path.read_text())
+        return int(data["seed"]), data.get("frames")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise SystemExit(f"{path}: not a pose_bench.json ({type(exc).__name__}: {exc})"
+                         ) from None
 
 
-def replay(pairs: list[tuple[dict, dict]], deg: float, mm: float) -> list[dict]:
-    """Per scene: ``first`` (in target / outside / refused with the first frames alone),
-    ``retried`` and ``policy`` (the same with the retry)."""
+def chain_runs(paths: list[Path]) -> list[list[dict]]:
+    """The scenes of runs of one seed with more frames each, paired by name (one list per
+    scene, in the runs' order); SystemExit when they do not fit."""
+    meta = [_meta(p) for p in paths]
+    rows = [{s["name"]: s for s in load_rows([p])} for p in paths]
+    for k in range(1, len(paths)):
+        first, more = paths[k - 1], paths[k]
+        (seed_a, n_a), (seed_b, n_b) = meta[k - 1], meta[k]
+        if seed_a != seed_b:
+            raise SystemExit(f"{first} is seed {seed_a}, {more} seed {seed_b}: pair runs of one "
+                             "seed")
+        if n_a is not None and n_b is not None and n_b <= n_a:
+            raise SystemExit(f"{more} has {n_b} frames per scene, not more than {first}'s {n_a}")
+        missing = sorted(set(rows[0]) - set(rows[k]))
+        if missing:
+            raise SystemExit(f"{more} lacks {len(missing)} scene(s) of {paths[0]}, e.g. "
+                             f"{missing[0]}")
+        n_check = n_a if n_a is not None else 5
+        for name in rows[0]:
+            if _frames_match(first, more, name, seed_a, n_check) is False:
+                raise SystemExit(f"scene {name} of seed {seed_a}: the first {n_check} frames "
+                                 f"differ between {first.parent} and {more.parent} (not the "
+                                 "same capture)")
+    return [[r[name] for r in rows] for name in sorted(rows[0])]
+
+
+def replay(chains: list[list[dict]], deg: float, mm: float) -> list[dict]:
+    """Per scene (its rows in the runs' order): ``first`` (in target / outside / refused with
+    the first frames alone), ``retried`` (rounds of more frames taken) and ``policy`` (the
+    outcome with the retry)."""
     out = []
-    for a, b in pairs:
+    for chain in chains:
+        a = chain[0]
         first = ("in" if in_target(a) else "outside") if a["accepted"] else "refused"
-        retried = uncertain_only(a)
-        policy = first
-        if retried:
+        policy, rounds, again = first, 0, uncertain_only(a)
+        for b in chain[1:]:
+            if not again:
+                break
+            rounds += 1
             ok = b["accepted"] and b["sigma_deg"] <= deg and b["sigma_mm"] <= mm
             policy = ("in" if in_target(b) else "outside") if ok else "refused"
-        out.append({"name": a["name"], "set": a["set"], "first": first, "retried": retried,
-                    "policy": policy, "retry_sigma_deg": b["sigma_deg"],
-                    "retry_sigma_mm": b["sigma_mm"]})
+            # over the tighter limits only, the cell would have refused it as uncertain too
+            again = not ok and (uncertain_only(b) or b["accepted"])
+        out.append({"name": a["name"], "set": a["set"], "first": first, "retried": rounds,
+                    "policy": policy})
     return out
 
 
@@ -113,7 +128,8 @@ def summarize(rows: list[dict]) -> dict:
     out: dict = {}
     for group, sets in (("local", LOCAL_SETS), ("wide", WIDE_SETS)):
         g = [r for r in rows if r["set"] in sets]
-        out[group] = {"scenes": len(g), "retried": sum(r["retried"] for r in g)}
+        out[group] = {"scenes": len(g), "retried": sum(r["retried"] > 0 for r in g),
+                      "rounds": sum(r["retried"] for r in g)}
         for key in ("first", "policy"):
             out[group][key] = {k: sum(r[key] == k for r in g) for k in ("in", "outside",
                                                                         "refused")}
@@ -129,7 +145,9 @@ def summarize(rows: list[dict]) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("pairs", nargs="+", help="FIRST/pose_bench.json:MORE/pose_bench.json")
+    ap.add_argument("runs", nargs="+", metavar="CHAIN",
+                    help="FIRST/pose_bench.json:MORE/pose_bench.json[:MORE2/pose_bench.json ...]"
+                    " (one seed; one more run per retry round)")
     ap.add_argument("--deg", type=float, default=_RETRY.max_uncertainty_deg,
                     help="rotation limit of the retry (deg, 1 sigma)")
     ap.add_argument("--mm", type=float, default=_RETRY.max_uncertainty_mm,
@@ -138,13 +156,13 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if not (args.deg > 0 and args.mm > 0):
         raise SystemExit("--deg and --mm must be positive")
-    pairs = []
-    for text in args.pairs:
-        first, sep, more = text.partition(":")
-        if not sep or not first or not more:
+    chains = []
+    for text in args.runs:
+        parts = text.split(":")
+        if len(parts) < 2 or not all(parts):
             raise SystemExit(f"{text!r}: expected FIRST/pose_bench.json:MORE/pose_bench.json")
-        pairs += pair_runs(Path(first), Path(more))
-    rows = replay(pairs, args.deg, args.mm)
+        chains += chain_runs([Path(p) for p in parts])
+    rows = replay(chains, args.deg, args.mm)
     summary = summarize(rows)
     if args.json:
         print(json.dumps({"deg": args.deg, "mm": args.mm, "summary": summary, "scenes": rows},
@@ -158,10 +176,10 @@ def main(argv: list[str] | None = None) -> int:
             share = f"{100 * c['in'] / s['scenes']:.1f} %" if s["scenes"] else "-"
             print(f"  {group:5s} {label:15s} {c['in']:4d} / {s['scenes']:<4d} in target "
                   f"({share}), {c['outside']} accepted outside, {c['refused']} refused")
-        print(f"  {group:5s} retried: {s['retried']}")
+        print(f"  {group:5s} retried: {s['retried']} ({s['rounds']} rounds of more frames)")
     for r in rows:
         if r["policy"] == "outside":
-            how = "retried" if r["retried"] else "first frames"
+            how = f"retried {r['retried']}x" if r["retried"] else "first frames"
             print(f"  outside with the retry: {r['name']} ({how})")
     for key, label in (("first", "first frames"), ("policy", "with the retry")):
         verdict = "met" if summary[key + "_meets_targets"] else "not met"

@@ -56,14 +56,55 @@ def test_retry_takes_the_longer_capture_only_where_the_first_was_uncertain(tmp_p
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout)
     by = {r["name"]: r for r in res["scenes"]}
-    assert [by[n]["retried"] for n in "abcde"] == [False, True, True, True, False]
+    assert [by[n]["retried"] for n in "abcde"] == [0, 1, 1, 1, 0]
     assert [by[n]["policy"] for n in "abcde"] == ["in", "in", "refused", "outside", "refused"]
     wide = res["summary"]["wide"]
     assert wide["first"] == {"in": 1, "outside": 0, "refused": 4}
     assert wide["policy"] == {"in": 2, "outside": 1, "refused": 2} and wide["retried"] == 3
     assert res["summary"]["policy_meets_targets"] is False  # one accepted outside
     text = _run(f"{a}:{b}")
-    assert "outside with the retry: d (retried)" in text.stdout
+    assert "outside with the retry: d (retried 1x)" in text.stdout
+
+
+def test_a_second_round_takes_a_third_run_only_where_the_second_was_still_uncertain(tmp_path):
+    first = [
+        _scene("a", True, 0.05, 0.05),
+        _scene("b", False, 0.10, 0.17),                     # in after one round
+        _scene("c", False, 0.20, 0.17),                     # over the limit after one: again
+        _scene("d", False, 0.20, 0.17),                     # uncertain at 10 frames: again
+        _scene("e", False, 0.20, 0.17),                     # another gate at 10 frames: stop
+    ]
+    more = [
+        _scene("a", True, 9.0, 0.01),
+        _scene("b", True, 0.08, 0.12),
+        _scene("c", True, 0.10, 0.15),                      # accepted by default, over --mm
+        _scene("d", False, 0.10, 0.16),
+        _scene("e", False, 0.10, 0.05, reasons=["fitness 0.4 < min 0.7"]),
+    ]
+    third = [
+        _scene("a", True, 9.0, 0.01),
+        _scene("b", True, 9.0, 0.01),                       # never looked at
+        _scene("c", True, 0.09, 0.11),
+        _scene("d", True, 0.45, 0.12),                      # accepted outside in round two
+        _scene("e", True, 0.05, 0.05),
+    ]
+    paths = [_write(tmp_path / f"g{n}", 3, n, rows)
+             for n, rows in ((5, first), (10, more), (15, third))]
+    out = _run(":".join(map(str, paths)), "--mm", "0.14", "--json")
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout)
+    by = {r["name"]: r for r in res["scenes"]}
+    assert [by[n]["retried"] for n in "abcde"] == [0, 1, 2, 2, 1]
+    assert [by[n]["policy"] for n in "abcde"] == ["in", "in", "in", "outside", "refused"]
+    wide = res["summary"]["wide"]
+    assert wide["retried"] == 4 and wide["rounds"] == 6
+    # one round only (the first two runs): c, d and e stay refused
+    one = json.loads(_run(f"{paths[0]}:{paths[1]}", "--json").stdout)
+    assert one["summary"]["wide"]["policy"] == {"in": 2, "outside": 0, "refused": 3}
+    text = _run(":".join(map(str, paths)))
+    assert "outside with the retry: d (retried 2x)" in text.stdout
+    out = _run(f"{paths[0]}:{paths[2]}:{paths[1]}")  # 10 frames after 15: not more
+    assert out.returncode != 0 and "not more than" in out.stderr
 
 
 def test_runs_that_are_not_the_same_captures_are_refused(tmp_path):
