@@ -146,10 +146,9 @@ def _report(out: dict[str, Any], fake: Any, cfg: Any, elapsed_s: float, C_true: 
     r = a["result"]
     k, q = r["correction"]["kuka"], r["quality"]
     verdict = "accepted" if a["accepted"] else "REJECTED: " + "; ".join(r["reasons"])
-    if out.get("retry"):
-        first = out["retry"]
-        say(f"alignment {first['alignment_id']} of capture {first['capture_id']} was refused only "
-            f"as uncertain ({'; '.join(first['reasons'])}); {first['frames_added']} more frames "
+    for r in (out.get("retry") or {}).get("rounds", []):
+        say(f"alignment {r['alignment_id']} of capture {r['capture_id']} was refused only "
+            f"as uncertain ({'; '.join(r['reasons'])}); {r['frames_added']} more frames "
             "of the same scene were taken")
     say(f"capture {out['capture']['id']} ({out['capture']['n_frames']} frames), alignment "
           f"{a['id']} of part {a['part']}: {verdict}")

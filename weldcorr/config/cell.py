@@ -61,10 +61,13 @@ class RetryConfig(_Section):
     The cycle (``POST /cycle``) then takes ``frames`` more frames of the same scene from the
     camera (the part has not moved; its source must offer ``more``) and aligns them together
     with the first ones, under these tighter limits of the uncertainty gate (every other gate
-    as configured). The limits are those measured for 5 + 5 frames of the default camera
+    as configured); up to ``rounds`` times while the result is still refused only as
+    uncertain. The limits are those measured for 5 + 5 (+ 5) frames of the default camera
     (docs/registration.md, "More frames when uncertain"); 0 frames: never."""
 
     frames: int = Field(default=5, ge=0, le=50, description="frames added (0: no retry)")
+    rounds: int = Field(default=2, ge=1, le=5, description="rounds of more frames at most, "
+                        "each while the last alignment is still refused only as uncertain")
     max_uncertainty_deg: float = Field(default=0.035, gt=0.0, le=10.0)
     max_uncertainty_mm: float = Field(default=0.14, gt=0.0, le=100.0)
 

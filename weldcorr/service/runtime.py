@@ -254,29 +254,38 @@ class CellRuntime:
         """Capture, align and (when asked and accepted) send, in one call."""
         n = n or self.cfg.camera.frames
         name = self.part_name(part)
-        retry: dict[str, Any] | None = None
-        aid = first_aid = None
+        aids: list[int] = []
+        rounds: list[dict[str, Any]] = []
         try:
             with self._admit(f"cycle ({name}) for {who.name}"):
                 cid = await self._run(self._capture_job, who.name, n)
-                aid = first_aid = await self._run(self._align_job, who.name, cid, name)
-                more = self._retry_frames(aid)
-                if more:
-                    retry = {"capture_id": cid, "alignment_id": aid, "frames_added": more,
-                             "reasons": list(self.alignment_row(aid)["result"]["reasons"])}
+                aid = await self._run(self._align_job, who.name, cid, name)
+                aids.append(aid)
+                for _ in range(self.cfg.retry.rounds):
+                    more = self._retry_frames(aid)
+                    if not more:
+                        break
                     log.info("cycle: alignment %d of capture %d was refused only as uncertain; "
                              "%d more frames of the same scene", aid, cid, more)
                     try:
-                        cid = await self._run(self._more_job, who.name, cid, more)
+                        new = await self._run(self._more_job, who.name, cid, more)
                     except InputError as exc:  # no more frames to be had: the refusal stands
                         log.warning("cycle: no retry of alignment %d: %s", aid, exc)
-                        retry = None
-                    else:  # what the source gave, which may be fewer than asked
-                        retry["frames_added"] = self.capture_row(cid)["meta"]["frames_added"]
-                        aid = await self._run(self._align_job, who.name, cid, name)
+                        break
+                    rounds.append({  # what the source gave, which may be fewer than asked
+                        "capture_id": cid, "alignment_id": aid,
+                        "reasons": list(self.alignment_row(aid)["result"]["reasons"]),
+                        "frames_added": self.capture_row(new)["meta"]["frames_added"]})
+                    cid = new
+                    aid = await self._run(self._align_job, who.name, cid, name)
+                    aids.append(aid)
+            retry = None if not rounds else {
+                "capture_id": rounds[0]["capture_id"], "alignment_id": rounds[0]["alignment_id"],
+                "reasons": rounds[0]["reasons"], "rounds": rounds,
+                "frames_added": sum(r["frames_added"] for r in rounds)}
             return await self._finish_cycle(who, cid, aid, send, retry)
         finally:  # the pictures after the send: a PLC cycle does not wait for them
-            for done in {aid, first_aid} - {None}:
+            for done in aids:
                 self._schedule_preview(done)
 
     def _retry_frames(self, aid: int) -> int:
@@ -308,8 +317,10 @@ class CellRuntime:
             out["alignment"] = self.alignment_row(aid)
             out["note"] = f"sent as CORR_SEQ {out['send']['seq']}"
         if retry is not None:
+            k = len(retry["rounds"])
             out["note"] = (f"{retry['frames_added']} more frames after alignment "
-                           f"{retry['alignment_id']} was uncertain; " + out["note"])
+                           f"{retry['alignment_id']} was uncertain"
+                           + (f" ({k} rounds)" if k > 1 else "") + "; " + out["note"])
         return out
 
     # send -------------------------------------------------------------------------------------

@@ -66,11 +66,22 @@ class CycleIn(_In):
     send: bool = Field(default=False, description="send when the gates accept")
 
 
+class RetryRoundOut(BaseModel):
+    capture_id: int = Field(description="the capture whose alignment was refused as uncertain")
+    alignment_id: int
+    reasons: list[str] = Field(description="why that alignment was refused")
+    frames_added: int = Field(description="frames this round took after it")
+
+
 class RetryOut(BaseModel):
     capture_id: int = Field(description="the first capture, refused only as uncertain")
     alignment_id: int
-    frames_added: int = Field(description="frames taken after it; `capture` holds both sets")
+    frames_added: int = Field(description="frames taken after it in all rounds; `capture` "
+                              "holds them all")
     reasons: list[str] = Field(description="why the first alignment was refused")
+    rounds: list[RetryRoundOut] = Field(
+        default_factory=list, description="each round of more frames, in order (`[retry] "
+        "rounds`): the alignment it followed and what it took")
 
 
 class CycleOut(BaseModel):

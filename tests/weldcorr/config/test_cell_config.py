@@ -8,6 +8,7 @@ import pytest
 
 from weldcorr.config.cell import (
     CellConfig,
+    RetryConfig,
     load_cell_config,
     model_path,
     pipeline_for,
@@ -162,13 +163,18 @@ def test_retry_limits_are_never_looser_than_the_parts_own(monkeypatch):
     default = load_cell_config(None).retry
     assert (default.frames, default.max_uncertainty_deg, default.max_uncertainty_mm) == (
         5, 0.035, 0.14)
+    assert default.rounds == RetryConfig.model_fields["rounds"].default
     monkeypatch.setenv("WELDCORR_RETRY__FRAMES", "0")
-    assert load_cell_config(None).retry.frames == 0
+    monkeypatch.setenv("WELDCORR_RETRY__ROUNDS", "3")
+    assert (load_cell_config(None).retry.frames, load_cell_config(None).retry.rounds) == (0, 3)
     monkeypatch.delenv("WELDCORR_RETRY__FRAMES")
+    monkeypatch.delenv("WELDCORR_RETRY__ROUNDS")
     with pytest.raises(ConfigError) as err:
-        load_cell_config(None, retry={"frames": -1, "max_uncertainty_deg": 0, "tries": 2})
+        load_cell_config(None, retry={"frames": -1, "max_uncertainty_deg": 0, "tries": 2,
+                                      "rounds": 0})
     text = str(err.value)
     assert "retry.frames" in text and "retry.max_uncertainty_deg" in text and "retry.tries" in text
+    assert "retry.rounds" in text
 
 
 def test_bad_pipeline_overrides_and_missing_files_fail_validation(tmp_path):

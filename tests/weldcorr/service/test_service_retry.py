@@ -62,12 +62,75 @@ def test_uncertain_cycle_is_retried_with_more_frames_and_sent(tmp_path, fake_con
         assert hist["count"] == 2  # both alignments are on record
 
 
+def _rounds_sigma_mm(tmp_path, port) -> list[float]:
+    """The predicted RMS (mm) of the seeded synthetic camera's first cycle with 3, 3 + 2 and
+    3 + 2 + 2 frames (two rounds, none accepted), and that nothing was written."""
+    gates = {**TEST_GATES, "max_uncertainty_mm": 0.001}
+    cfg = make_config(tmp_path / "rounds", port, gates=gates, retry={"frames": 2, "rounds": 2})
+    with live_service(cfg) as live:
+        body = live.http.post("/cycle", json={"send": True}, headers=AUTH_OP).json()
+        retry = body["retry"]
+        assert retry is not None and body["capture"]["n_frames"] == 7, body["note"]
+        assert [r["frames_added"] for r in retry["rounds"]] == [2, 2]
+        assert retry["frames_added"] == 4 and body["note"].startswith(
+            "4 more frames after alignment 1 was uncertain (2 rounds)")
+        first, second = retry["rounds"]
+        assert (first["capture_id"], first["alignment_id"]) == (retry["capture_id"],
+                                                                 retry["alignment_id"])
+        # the second round extends the first round's capture, which extends the first
+        mid = live.runtime.capture_row(second["capture_id"])
+        assert mid["meta"]["extends_capture"] == first["capture_id"] and mid["n_frames"] == 5
+        last = live.runtime.capture_row(body["capture"]["id"])
+        assert last["meta"]["extends_capture"] == second["capture_id"]
+        store = live.runtime.store
+        for a, b in zip(store.frames(second["capture_id"]), store.frames(last["id"])[:5],
+                        strict=True):
+            assert np.array_equal(a, b, equal_nan=True)
+        assert not body["sent"] and all(r["reasons"][0].startswith("uncertain: ")
+                                        for r in retry["rounds"])
+        rows = [live.http.get(f"/alignments/{i}", headers=AUTH_VIEW).json()
+                for i in (first["alignment_id"], second["alignment_id"], body["alignment"]["id"])]
+        assert [r["capture_id"] for r in rows] == [first["capture_id"], second["capture_id"],
+                                                   last["id"]]
+        assert live.http.get("/history", headers=AUTH_VIEW).json()["count"] == 3
+    return [r["result"]["quality"]["uncertainty"]["vertex_rms_mm"] for r in rows]
+
+
+def test_a_second_round_takes_more_frames_again_and_sends_what_it_holds(tmp_path,
+                                                                        fake_controller):
+    s3, s5, s7 = _rounds_sigma_mm(tmp_path, fake_controller.port)
+    assert s3 > s5 > s7
+    assert len(fake_controller.write_log) == 0  # two rounds, still uncertain: nothing written
+    # a limit between what 5 and 7 frames give: refused twice as uncertain, then accepted
+    limit = round((s5 + s7) / 2, 5)
+    gates = {**TEST_GATES, "max_uncertainty_mm": limit}
+    cfg = make_config(tmp_path / "d", fake_controller.port, gates=gates,
+                      retry={"frames": 2, "rounds": 2})
+    with live_service(cfg) as live:
+        body = live.http.post("/cycle", json={"send": True}, headers=AUTH_OP).json()
+        assert len(body["retry"]["rounds"]) == 2 and body["capture"]["n_frames"] == 7
+        assert body["alignment"]["accepted"] and body["sent"], body["note"]
+        u = body["alignment"]["result"]["quality"]["uncertainty"]["vertex_rms_mm"]
+        assert abs(u - s7) < 1e-9
+    assert fake_controller.store.get("CORR_SEQ") == 1
+    # one round only: the same scene stays refused after 3 + 2 frames
+    cfg = make_config(tmp_path / "e", fake_controller.port, gates=gates,
+                      retry={"frames": 2, "rounds": 1})
+    with live_service(cfg) as live:
+        body = live.http.post("/cycle", json={"send": True}, headers=AUTH_OP).json()
+        assert len(body["retry"]["rounds"]) == 1 and body["capture"]["n_frames"] == 5
+        assert not body["sent"]
+    assert fake_controller.store.get("CORR_SEQ") == 1
+
+
 def test_retry_still_uncertain_is_not_sent(tmp_path, fake_controller):
     gates = {**TEST_GATES, "max_uncertainty_mm": 0.001}
-    cfg = make_config(tmp_path / "d", fake_controller.port, gates=gates, retry={"frames": 2})
+    cfg = make_config(tmp_path / "d", fake_controller.port, gates=gates,
+                      retry={"frames": 2, "rounds": 1})
     with live_service(cfg) as live:
         body = live.http.post("/cycle", json={"send": True}, headers=AUTH_OP).json()
         assert body["retry"] is not None and body["capture"]["n_frames"] == 5
+        assert len(body["retry"]["rounds"]) == 1
         assert not body["alignment"]["accepted"] and body["sent"] is False
         assert "not sent: rejected by the gates: uncertain" in body["note"]
         assert live.http.get("/history", headers=AUTH_VIEW).json()["count"] == 2
