@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.weldcorr.service.conftest import OPERATOR, VIEWER
+from tests.weldcorr.service.conftest import OPERATOR, TEST_GATES, VIEWER, live_service, make_config
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -154,3 +154,25 @@ def test_operator_page_cycle_accept_send(service, fake_controller, browser, tmp_
     assert cdp.js("document.getElementById('cycle').disabled") is True
     assert cdp.js("document.getElementById('accept').disabled") is True
     assert cdp.js("document.querySelectorAll('#history-body tr').length") == 1
+
+
+def test_operator_page_says_when_a_cycle_took_more_frames(fake_controller, browser, tmp_path):
+    """A cycle refused as uncertain, retried and still refused: the page says both."""
+    cfg = make_config(tmp_path / "data", fake_controller.port,
+                      gates={**TEST_GATES, "max_uncertainty_mm": 0.001},
+                      retry={"frames": 2, "rounds": 1})
+    with live_service(cfg) as live:
+        cdp = browser
+        cdp.page("Page.enable")
+        cdp.page("Page.navigate", url=live.url + "/")
+        cdp.wait_for("document.readyState === 'complete' && !!document.getElementById('cycle')")
+        cdp.js(f"document.getElementById('token').value = {json.dumps(OPERATOR)};"
+               "document.getElementById('save-token').click(); true")
+        cdp.wait_for("document.getElementById('status-line').textContent.includes('connected')")
+        cdp.js("document.getElementById('cycle').click(); true")
+        cdp.wait_for("document.getElementById('latest-id').textContent.startsWith('#2')")
+        message = cdp.js("document.getElementById('message').textContent")
+        assert message == ("2 more frames after alignment 1 was uncertain; alignment rejected: "
+                           "nothing can be sent"), message
+        assert cdp.js("document.getElementById('accept').disabled") is True
+    assert len(fake_controller.write_log) == 0

@@ -139,8 +139,11 @@
     try {
       const out = await (await api("POST", "/cycle", { part: $("part").value, send: false })).json();
       showAlignment(out.alignment);
-      say(out.alignment.accepted ? "alignment " + out.alignment.id + " ready: check the picture" +
-          " and the figures, then accept" : "alignment rejected: nothing can be sent", !out.alignment.accepted);
+      const retried = out.retry ? out.retry.frames_added + " more frames after alignment " +
+          out.retry.alignment_id + " was uncertain; " : "";
+      say(retried + (out.alignment.accepted ? "alignment " + out.alignment.id + " ready: check the" +
+          " picture and the figures, then accept" : "alignment rejected: nothing can be sent"),
+          !out.alignment.accepted);
       await refreshHistory();
     } catch (e) { say(e.message, true); }
     state.busy = false; $("cycle").disabled = false;
