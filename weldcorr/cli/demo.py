@@ -103,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
             say("run `weldcorr demo --keep-running` to keep the service up and open its "
                   "operator page (/) and API docs (/docs) in a browser")
         if not out["sent"]:
-            say(f"not sent: {out['note']}")
+            say(out["note"])  # "not sent: ..." (after what a retry took)
             if not args.keep_running:
                 return 3
         if args.keep_running:
@@ -146,9 +146,9 @@ def _report(out: dict[str, Any], fake: Any, cfg: Any, elapsed_s: float, C_true: 
     r = a["result"]
     k, q = r["correction"]["kuka"], r["quality"]
     verdict = "accepted" if a["accepted"] else "REJECTED: " + "; ".join(r["reasons"])
-    for r in (out.get("retry") or {}).get("rounds", []):
-        say(f"alignment {r['alignment_id']} of capture {r['capture_id']} was refused only "
-            f"as uncertain ({'; '.join(r['reasons'])}); {r['frames_added']} more frames "
+    for done in (out.get("retry") or {}).get("rounds", []):
+        say(f"alignment {done['alignment_id']} of capture {done['capture_id']} was refused only "
+            f"as uncertain ({'; '.join(done['reasons'])}); {done['frames_added']} more frames "
             "of the same scene were taken")
     say(f"capture {out['capture']['id']} ({out['capture']['n_frames']} frames), alignment "
           f"{a['id']} of part {a['part']}: {verdict}")

@@ -3,6 +3,7 @@ and `weldcorr serve --check` work from the command line."""
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import subprocess
@@ -62,9 +63,11 @@ def test_dockerfile_and_setup_install_what_open3d_needs():
     assert not OPEN3D_SYSTEM_PACKAGES - _setup_apt_packages()
 
 
-def _weldcorr(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
+def _weldcorr(*args: str, timeout: float = 240,
+              env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "weldcorr", *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=timeout)
+                          capture_output=True, text=True, timeout=timeout,
+                          env=None if env is None else {**os.environ, **env})
 
 
 def test_example_config_checks_and_bad_config_is_one_clear_line(tmp_path):
@@ -100,6 +103,23 @@ def test_demo_runs_a_full_cycle(tmp_path):
     assert float(match.group(1)) <= float(match.group(2)) < 2.0
     assert preview.read_bytes().startswith(b"\x89PNG")
     assert (tmp_path / "data" / "weldcorr.db").is_file()
+
+
+def test_demo_reports_every_round_of_more_frames_and_sends_nothing_refused(tmp_path):
+    # a limit no capture meets: refused as uncertain, 5 more frames twice, still refused
+    res = _weldcorr("demo", "--seed", "3", "--preview", str(tmp_path / "preview.png"),
+                    "--data-dir", str(tmp_path / "data"),
+                    env={"WELDCORR_GATES__MAX_UNCERTAINTY_MM": "0.001"})
+    out = res.stdout
+    assert res.returncode == 3, out + res.stderr
+    assert "Traceback" not in res.stderr, res.stderr
+    rounds = re.findall(r"alignment (\d) of capture (\d) was refused only as uncertain .*; "
+                        r"5 more frames of the same scene were taken", out)
+    assert rounds == [("1", "1"), ("2", "2")], out
+    assert "capture 3 (15 frames), alignment 3 of part bracket: REJECTED: uncertain" in out
+    assert "quality: fitness" in out and "error on the part" in out
+    assert out.count("not sent:") == 1 and "10 more frames after alignment 1" in out
+    assert "CORR_VALID" not in out  # nothing was sent, so no read-back
 
 
 def test_serve_command_answers_on_the_port_it_prints(tmp_path):
