@@ -35,8 +35,12 @@ def run(args: argparse.Namespace) -> int:
     validate_cell(cfg)
     open_source(cfg).close()  # a missing camera library or device: one clear line, exit 2
     if args.check:
+        r = cfg.retry
+        retry = (f"up to {r.rounds} x {r.frames} more frames when uncertain" if r.frames
+                 else "no retry")
         say(f"configuration ok: cell {cfg.name!r}, parts {', '.join(cfg.parts)}, camera "
-              f"{cfg.camera.source}, controller {cfg.controller.host}:{cfg.controller.port}")
+              f"{cfg.camera.source} ({cfg.camera.frames} frames; {retry}), controller "
+              f"{cfg.controller.host}:{cfg.controller.port}")
         return 0
     from weldcorr.service.app import create_app
     from weldcorr.service.runtime import CellRuntime

@@ -74,6 +74,7 @@ def test_example_config_checks_and_bad_config_is_one_clear_line(tmp_path):
     ok = _weldcorr("serve", "--config", "examples/cell.toml", "--check", timeout=60)
     assert ok.returncode == 0, ok.stderr
     assert "configuration ok" in ok.stdout
+    assert "(5 frames; up to 2 x 5 more frames when uncertain)" in ok.stdout, ok.stdout
     bad = tmp_path / "bad.toml"
     bad.write_text("[controller]\nport = 99999\n")
     res = _weldcorr("serve", "--config", str(bad), "--check", timeout=60)
