@@ -64,7 +64,7 @@ def test_uncertain_cycle_is_retried_with_more_frames_and_sent(tmp_path, fake_con
 
 def _rounds_sigma_mm(tmp_path, port) -> list[float]:
     """The predicted RMS (mm) of the seeded synthetic camera's first cycle with 3, 3 + 2 and
-    3 + 2 + 2 frames (two rounds, none accepted), and that nothing was written."""
+    3 + 2 + 2 frames (two rounds, none accepted), after checking how the rounds were recorded."""
     gates = {**TEST_GATES, "max_uncertainty_mm": 0.001}
     cfg = make_config(tmp_path / "rounds", port, gates=gates, retry={"frames": 2, "rounds": 2})
     with live_service(cfg) as live:
