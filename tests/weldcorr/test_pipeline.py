@@ -116,6 +116,17 @@ def test_empty_scene_after_filters_is_rejected_without_registration():
     assert isinstance(result, AlignmentResult)
 
 
+def test_calibration_that_puts_the_part_out_of_view_is_refused_not_an_error(scene):
+    """Organized frames with a wrong calibration (identity: the camera at the base origin)
+    leave no pixel in the part's region: the ray step gets no pixel and the result is a
+    refusal with its reason (before the fix, a reshape of zero neighbours raised)."""
+    part = PartModel.load(scene.model_path)
+    result = run_alignment(part, scene.frames[:2], np.eye(4))
+    assert not result.accepted
+    assert "points after filtering" in result.reasons[0]
+    assert result.to_json()["correction"] == {"matrix": None, "kuka": None}
+
+
 @pytest.mark.parametrize(("name", "content", "words"), [
     ("m.stl", "solid x\nendsolid x\n", "model"),
     ("m.step", "ISO-10303", "unsupported format"),
