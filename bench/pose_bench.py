@@ -11,14 +11,19 @@ correction.
     .venv/bin/python bench/pose_bench.py             # the full run
     .venv/bin/python bench/pose_bench.py --sets local --registration '{"surface_refine": false}'
 
-Writes bench/results/pose_bench.json and pose_bench.png, and prints a summary table.
+Writes bench/results/pose_bench.json and pose_bench.png, and prints a summary table. The
+rendered scenes stay under ``OUT/scenes_seedN/`` for the next run of the seed (about 1 GB per
+seed at 5 frames, 3 GB at 15) unless ``--drop-scenes``; each scene's row records its frames'
+digests (``frame_sha256``) either way.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
+import shutil
 import statistics
 import sys
 import time
@@ -221,7 +226,15 @@ def run_simulated(spec: dict, scenes_dir: Path, min_constraint: float | None = N
         "total_ms": total_ms, "cpu_ms": cpu_ms,
         "timings_ms": {k: float(v) for k, v in res.timings_ms.items()},
         "scene_points": len(res.scene_points), "model_points": len(res.model_points),
+        "frame_sha256": [frame_digest(f) for f in scene.frames],
     }
+
+
+def frame_digest(frame: np.ndarray) -> str:
+    """SHA-256 of a frame's float32 values (H, W, 3, camera coordinates): what
+    ``retry_policy.py`` compares to know that two runs' scenes share their first frames, with
+    or without the scene folders."""
+    return hashlib.sha256(np.ascontiguousarray(frame, dtype=np.float32).tobytes()).hexdigest()
 
 
 def _bound(scene, V: np.ndarray):
@@ -502,6 +515,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="place the scenes' camera elsewhere (degrees, degrees, metres from the "
                     "work area's centre; default 40,40,0.8, the benchmark's); see "
                     "bench/placement.py")
+    ap.add_argument("--drop-scenes", action="store_true",
+                    help="delete each scene's rendered frames once it is measured (they take "
+                    "about 1 GB per seed at 5 frames, 3 GB at 15); a later run of the seed "
+                    "renders them again")
     ap.add_argument("--frames", type=int, default=5, metavar="N",
                     help="frames per simulated scene (default 5, the issue's benchmark; more "
                     "frames: what a longer capture buys)")
@@ -534,6 +551,8 @@ def main(argv: list[str] | None = None) -> int:
             continue
         r = run_simulated(spec, scenes_dir, args.min_constraint)
         rows.append(r)
+        if args.drop_scenes:
+            shutil.rmtree(scenes_dir / spec["name"], ignore_errors=True)
         flag = "ACC" if r["accepted"] else "rej"
         print(f"{r['name']:<28} {flag} mean {r['mean_mm']:7.3f} max {r['max_mm']:7.3f} mm "
               f"rot {r['rot_deg']:6.3f} deg | p2p max {r['p2p_max_mm']:7.2f} | fit "
@@ -541,6 +560,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['sigma_deg']:.3f} deg (bound {r['bound_mm']:.3f}) | {r['total_ms']:5.0f} ms "
               f"(cpu {r['cpu_ms']:5.0f}) "
               f"{r['method']} {'; '.join(r['reasons'])[:80]}", flush=True)
+    if args.drop_scenes and scenes_dir.is_dir() and not any(scenes_dir.iterdir()):
+        scenes_dir.rmdir()
     real = run_real(args.quick) if "real" in sets else []
     for r in real:
         print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()})

@@ -6,10 +6,10 @@ of them under tighter uncertainty limits; with ``[retry] rounds`` above 1 it doe
 the result is still refused only as uncertain. This script replays that policy from
 ``pose_bench.py`` runs of the same seed, one with the capture's frames and one per round with
 more (``--frames 10``, ``--frames 15``): the benchmark renders a scene's frames in order from its
-seed, so each run's frames are the first frames of the next one's (checked on the cached scenes
-when the folders are there). Per scene: the first run's result when it is accepted; else, while
-the last was refused only as uncertain, the next run's, under ``--deg`` / ``--mm``; refused
-otherwise.
+seed, so each run's frames are the first frames of the next one's (checked by the frames'
+digests the runs record, or on the cached scenes where older runs lack them). Per scene: the
+first run's result when it is accepted; else, while the last was refused only as uncertain, the
+next run's, under ``--deg`` / ``--mm``; refused otherwise.
 
     .venv/bin/python bench/pose_bench.py --sets global,stress --seed N --out G5
     .venv/bin/python bench/pose_bench.py --sets global,stress --seed N --frames 10 --out G10
@@ -50,9 +50,14 @@ def uncertain_only(scene: dict) -> bool:
             and reasons[0].startswith(UNCERTAIN_PREFIX))
 
 
-def _frames_match(first: Path, more: Path, name: str, seed: int, n: int) -> bool | None:
-    """Whether the first ``n`` cached frames of scene ``name`` agree in both runs (None: a
-    folder is missing, nothing to check)."""
+def _frames_match(first: Path, more: Path, name: str, seed: int, n: int,
+                  digests: tuple[list | None, list | None] = (None, None)) -> bool | None:
+    """Whether the first ``n`` frames of scene ``name`` agree in both runs: by the frames'
+    digests the runs recorded (``frame_sha256``), else on the cached scene folders (None:
+    neither is there, nothing to check)."""
+    da, db = digests
+    if da is not None and db is not None:
+        return len(da) >= n and len(db) >= n and da[:n] == db[:n]
     a = first.parent / f"scenes_seed{seed}" / name
     b = more.parent / f"scenes_seed{seed}" / name
     if not (a.is_dir() and b.is_dir()):
@@ -94,7 +99,8 @@ def chain_runs(paths: list[Path]) -> list[list[dict]]:
                              f"{missing[0]}")
         n_check = n_a if n_a is not None else 5
         for name in rows[0]:
-            if _frames_match(first, more, name, seed_a, n_check) is False:
+            digests = (rows[k - 1][name].get("frame_sha256"), rows[k][name].get("frame_sha256"))
+            if _frames_match(first, more, name, seed_a, n_check, digests) is False:
                 raise SystemExit(f"scene {name} of seed {seed_a}: the first {n_check} frames "
                                  f"differ between {first.parent} and {more.parent} (not the "
                                  "same capture)")

@@ -59,3 +59,27 @@ def test_bad_override_json_is_one_line(tmp_path):
         assert out.returncode == 2, out.stderr
         assert says in out.stderr and "Traceback" not in out.stderr
         assert not (tmp_path / "run").exists()
+
+
+def test_dropped_scenes_leave_digests_that_chain_runs_of_more_frames(tmp_path):
+    """--drop-scenes: no frames left on disk, each scene's frame digests in the run; a run of
+    the same seed with more frames shares its first frames by those digests, so
+    retry_policy.py chains the two without the folders."""
+    runs = []
+    for n in (2, 3):
+        out = _run("--quick", "--sets", "local", "--seed", "4", "--frames", str(n),
+                   "--drop-scenes", "--out", str(tmp_path / f"f{n}"))
+        assert out.returncode == 0, out.stderr
+        assert not (tmp_path / f"f{n}" / "scenes_seed4").exists()
+        runs.append(json.loads((tmp_path / f"f{n}" / "pose_bench.json").read_text()))
+    (few, more) = ({r["name"]: r["frame_sha256"] for r in run["scenes"]} for run in runs)
+    assert few.keys() == more.keys() and few
+    for name, digests in few.items():
+        assert len(digests) == 2 and len(more[name]) == 3 and len(set(more[name])) == 3
+        assert more[name][:2] == digests, name
+    policy = Path(__file__).resolve().parents[2] / "bench" / "retry_policy.py"
+    chain = f"{tmp_path / 'f2' / 'pose_bench.json'}:{tmp_path / 'f3' / 'pose_bench.json'}"
+    out = subprocess.run([sys.executable, str(policy), chain, "--json"], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert len(json.loads(out.stdout)["scenes"]) == len(few)

@@ -123,5 +123,12 @@ def test_runs_that_are_not_the_same_captures_are_refused(tmp_path):
             np.save(scene / f"frame_{i:03d}.npy", np.full((2, 2, 3), value, np.float32))
     out = _run(f"{a}:{d}")
     assert out.returncode != 0 and "frames differ" in out.stderr
+    # the digests the runs record decide where both have them, with no folder needed
+    e = _write(tmp_path / "e", 1, 5, [{**rows[0], "frame_sha256": list("pqrst")}])
+    f = _write(tmp_path / "f", 1, 10, [{**rows[0], "frame_sha256": list("pqrstuvwxy")}])
+    assert _run(f"{e}:{f}").returncode == 0
+    g = _write(tmp_path / "g", 1, 10, [{**rows[0], "frame_sha256": list("pqrsXuvwxy")}])
+    out = _run(f"{e}:{g}")
+    assert out.returncode != 0 and "frames differ" in out.stderr
     out = _run("no-colon-here.json")
     assert "expected FIRST" in out.stderr and "Traceback" not in out.stderr
