@@ -1,7 +1,7 @@
 """Camera placement: how well each camera pose can hold the sample parts (``cad.placement``).
 
 For camera poses around the work area (``cad.camera.default_camera_pose``: azimuth, tilt from
-vertical, 0.8 m from the target as the default camera stands, unless ``--distance``) and each
+vertical, as far from the target as the default camera stands, unless ``--distance``) and each
 part turned by a few yaws about its nominal placement, the Cramér-Rao bound of the pose from 5
 Kinect v2 frames: the 1-sigma rotation about the vertical and the 1-sigma displacement of the
 worst vertex. It is a bound (outlines, flying pixels and filters are not in it); on the
@@ -44,7 +44,10 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 from pose_bench import TARGET_MAX_MM, TARGET_MEAN_MM, TARGET_ROT_DEG  # noqa: E402
 
-#: The benchmark's camera (cad.camera.default_camera_pose; until 2026-12-18 200, 30 at 1.1 m).
+from cad.camera import DEFAULT_CAMERA_DISTANCE_M  # noqa: E402
+
+#: The benchmark's camera (cad.camera.default_camera_pose, DEFAULT_CAMERA_DISTANCE_M away; until
+#: 2026-12-18 200, 30 at 1.1 m).
 BENCH_AZIMUTH_DEG, BENCH_TILT_DEG = 40.0, 40.0
 #: The share of ±150 mm scenes the issue allows outside the target (refused).
 WIDE_ALLOWED_SHARE = 0.05
@@ -57,7 +60,8 @@ def holds(row: dict) -> bool:
 
 
 def sweep(parts: list[str], azimuths: list[float], tilts: list[float], yaws_deg: list[float],
-          frames: int, clamps: int = 0, distance_m: float = 0.8) -> list[dict]:
+          frames: int, clamps: int = 0, distance_m: float = DEFAULT_CAMERA_DISTANCE_M
+          ) -> list[dict]:
     """One row per (part, azimuth, tilt): the worst over the part's yaws (and, with
     ``clamps``, over that many clamp layouts per yaw) of each figure."""
     from cad.camera import WORK_AREA_CENTER_M, default_camera_pose
@@ -99,7 +103,8 @@ def sweep(parts: list[str], azimuths: list[float], tilts: list[float], yaws_deg:
 
 
 def wide_sweep(parts: list[str], azimuths: list[float], tilts: list[float], poses: int,
-               frames: int, distance_m: float = 0.8, seed: int = 7) -> list[dict]:
+               frames: int, distance_m: float = DEFAULT_CAMERA_DISTANCE_M, seed: int = 7
+               ) -> list[dict]:
     """One row per (part, azimuth, tilt): of ``poses`` displacements drawn like the ±150 mm
     sets' (``cad.scene.random_displacement``: ±150 mm, ±45 deg; one clamp each, seed
     ``seed``; the same poses for every placement), how many have a bound beyond a third of a
@@ -194,8 +199,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--clamps", type=int, default=0,
                     help="clamp layouts per yaw that may hide the part (0: the table only)")
-    ap.add_argument("--distance", type=float, default=0.8,
-                    help="camera distance from the work area's centre (m; Kinect v2: 0.5-4.5)")
+    ap.add_argument("--distance", type=float, default=DEFAULT_CAMERA_DISTANCE_M,
+                    help="camera distance from the work area's centre (m; Kinect v2: 0.5-4.5; "
+                    f"default {DEFAULT_CAMERA_DISTANCE_M}, the default camera's)")
     ap.add_argument("--wide", type=int, default=0, metavar="N",
                     help="judge N ±150 mm / ±45 deg poses per part (one clamp each) against the "
                     "±150 mm target instead of the yaws")

@@ -114,7 +114,7 @@ def scene_specs(quick: bool, seed: int) -> list[dict]:
 #: Registration settings to override (``--registration '{"surface_refine": false}'``).
 REGISTRATION_OVERRIDES: dict = {}
 #: ``--camera AZIMUTH,TILT[,DISTANCE]``: the scenes' camera (cad.camera.default_camera_pose
-#: keywords); empty = the benchmark's camera (azimuth 40 deg, 40 deg from vertical, 0.8 m).
+#: keywords); empty = the benchmark's camera (azimuth 40 deg, 40 deg from vertical, 0.7 m).
 CAMERA: dict = {}
 #: ``--frames N``: frames rendered per scene (the issue's benchmark: 5).
 FRAMES: dict = {"n": 5}
@@ -513,7 +513,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="JSON object of pipeline settings to override (nested), for experiments")
     ap.add_argument("--camera", default="", metavar="AZIMUTH,TILT[,DISTANCE]",
                     help="place the scenes' camera elsewhere (degrees, degrees, metres from the "
-                    "work area's centre; default 40,40,0.8, the benchmark's); see "
+                    "work area's centre; default 40,40,0.7, the benchmark's); see "
                     "bench/placement.py")
     ap.add_argument("--drop-scenes", action="store_true",
                     help="delete each scene's rendered frames once it is measured (they take "

@@ -9,6 +9,7 @@ import pytest
 import trimesh
 
 from cad.camera import (
+    DEFAULT_CAMERA_DISTANCE_M,
     WORK_AREA_CENTER_M,
     DepthCamera,
     Intrinsics,
@@ -259,6 +260,30 @@ def test_default_camera_pose_looks_at_the_work_area():
     u, v, inside = K.project((centre @ R)[None, :])
     assert inside[0] and abs(u[0] - K.cx) < 40 and abs(v[0] - K.cy) < 40
     assert K.min_range_m < np.linalg.norm(centre) < 2.0
+    assert math.isclose(np.linalg.norm(centre + (0, 0, 0.05)), DEFAULT_CAMERA_DISTANCE_M)  # target
+
+
+@pytest.mark.parametrize("part", ["bracket", "tframe"])
+def test_default_camera_sees_the_whole_150_mm_work_area(part):
+    """Of 500 poses drawn like the ±150 mm / ±45 deg benchmark sets, the part lies whole in the
+    image and beyond the Kinect v2's minimum range in at least 99 % (the default distance is
+    about as close as that allows: at 0.65 m one bracket pose in ten fails it)."""
+    from cad.mesh import load_mesh
+    from cad.parts import sample_part_path
+    from cad.scene import random_displacement
+
+    K, T = Intrinsics.kinect_v2(), default_camera_pose()
+    V = np.asarray(load_mesh(sample_part_path(part)).vertices)
+    V = np.c_[V, np.ones(len(V))]
+    rng = np.random.default_rng(5)
+    seen = 0
+    for _ in range(500):
+        C = random_displacement(rng, 0.15, math.radians(45))
+        P = (np.linalg.inv(T) @ C @ V.T)[:3].T
+        _, _, inside = K.project(P)
+        r = np.linalg.norm(P, axis=1)
+        seen += bool(inside.all() and (r >= K.min_range_m).all() and (r <= K.max_range_m).all())
+    assert seen >= 495, seen
 
 
 def test_lateral_jitter_moves_rays_not_depth():

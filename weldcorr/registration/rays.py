@@ -54,7 +54,9 @@ MIN_SPARSE_POINTS = 5
 #: How fast a time-of-flight camera's noise along the normal grows at grazing incidence:
 #: range noise ``1 + K theta^2 / (pi/2 - theta)^2`` (in units of its value at normal
 #: incidence) times ``cos(theta)``, the form Fankhauser et al. (2015) measured for the Kinect
-#: v2, with K its ratio of the angular term to the rest at 0.8-0.9 m (0.06).
+#: v2, with K its ratio of the angular term to the rest at 0.8-0.9 m (0.06). At 0.7 m, the
+#: default camera's distance since 2026-12-23, the simulated camera's ratio is 0.045: the floor
+#: then lies a little above its noise, on the safe side (a larger predicted uncertainty).
 GRAZING_GROWTH_K = 0.06
 #: Tukey scale in units of the band's spread (the usual 95 % efficiency constant).
 TUKEY_SIGMAS = 4.685
