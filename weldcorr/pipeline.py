@@ -316,7 +316,7 @@ def run_alignment(
             returns = np.concatenate([n for _, n in means])
             ray_pixels = np.concatenate([px for _, px in parts])
             if cfg.registration.ray_step_m > 0:  # what lies beside each: depth steps
-                nb = fr.nearest_neighbours(frames, ray_pixels)  # (K, 4, 3); K may be 0
+                nb = fr.nearest_neighbours(frames, ray_pixels)  # (pixels, 4, 3); 0 pixels possible
                 neighbours = transform_points(T_bc, nb.reshape(-1, 3)).reshape(nb.shape)
                 K = intrinsics  # their pixel rays: the part, where the fit puts it, says
                 # where each ends (a neighbour may have no return, or a jittered one)
