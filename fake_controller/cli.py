@@ -73,20 +73,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 async def serve(controller: FakeController, program: StationProgram | None = None) -> None:
-    port = await controller.start()
-    moving = asyncio.create_task(program.run()) if program is not None else None
-    print(f"fake-controller listening on {controller.host}:{port}", flush=True)  # noqa: T201
+    """Serve until SIGINT/SIGTERM; the station program (if any) is cancelled and awaited on the way
+    out, so no task is left pending. The handlers are installed before the "listening" line, so a
+    signal sent as soon as that line is read stops the server cleanly."""
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(NotImplementedError):
             loop.add_signal_handler(sig, stop.set)
+    port = await controller.start()
+    moving = asyncio.create_task(program.run()) if program is not None else None
+    print(f"fake-controller listening on {controller.host}:{port}", flush=True)  # noqa: T201
     try:
         await stop.wait()
     finally:
-        if moving is not None:
-            moving.cancel()
-        await controller.stop()
+        try:
+            if moving is not None:
+                moving.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await moving
+        finally:
+            await controller.stop()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import asyncio
+import json
+import os
 import shutil
 import signal
 import subprocess
@@ -10,6 +13,10 @@ from pathlib import Path
 
 import pytest
 
+from fake_controller.cli import serve
+from fake_controller.motion import program_from_file
+from fake_controller.server import FakeController
+from fake_controller.store import VariableStore
 from kvp_client import SyncKvpClient, WriteFailed
 
 
@@ -86,3 +93,74 @@ def test_console_script_refuses_a_bad_port(port: str, match: str) -> None:
     res = subprocess.run([*_script(), "--port", port], capture_output=True, text=True, timeout=30)
     assert res.returncode == 2
     assert match in res.stderr and "Traceback" not in res.stderr
+
+
+def _plan(tmp_path: Path) -> Path:
+    plan = tmp_path / "plan.json"
+    pose = {"x": 1200.0, "y": -100.5, "z": 600.25, "a": 10.0, "b": -20.0, "c": 170.0}
+    plan.write_text(json.dumps({"stations": [pose, {**pose, "x": 900.0}]}))
+    return plan
+
+
+def _stop_with(plan: Path, sig: signal.Signals, *, connected: bool) -> tuple[int, str]:
+    """Start the CLI with ``--stations plan``, send ``sig`` (at once after the "listening" line,
+    or with a client connected): (exit code, stderr), ResourceWarnings shown (-W default)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-W", "default", "-m", "fake_controller.cli", "--port", "0",
+         "--stations", str(plan)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        line = proc.stdout.readline()
+        assert line.startswith("fake-controller listening on 127.0.0.1:"), line
+        if connected:
+            with SyncKvpClient("127.0.0.1", int(line.rsplit(":", 1)[1])) as c:
+                c.read("CAL_STATION")
+                proc.send_signal(sig)
+                _, err = proc.communicate(timeout=10)
+        else:
+            proc.send_signal(sig)
+            _, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=10)
+    return proc.returncode, err
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_console_script_with_stations_stops_cleanly(tmp_path: Path, sig: signal.Signals) -> None:
+    """Stopped while the station program waits at its first station, a client connected."""
+    assert _stop_with(_plan(tmp_path), sig, connected=True) == (0, "")
+
+
+def test_console_script_stops_cleanly_on_a_signal_right_after_listening(tmp_path: Path) -> None:
+    """The "listening" line is printed once the signal handlers are in place: SIGTERM sent as soon
+    as it is read is a clean stop, not a kill by the default handler (several starts, since it
+    is a race when the line comes first)."""
+    plan = _plan(tmp_path)
+    for _ in range(4):
+        assert _stop_with(plan, signal.SIGTERM, connected=False) == (0, "")
+
+
+async def test_serve_awaits_the_cancelled_station_program(tmp_path: Path) -> None:
+    """serve() on a signal: the station task is finished, not merely cancelled (the leak check of
+    tests/_leakcheck.py fails a test that leaves a task pending)."""
+    store = VariableStore.default()
+    program = program_from_file(store, str(_plan(tmp_path)))
+    controller = FakeController(store, port=0)
+
+    async def stop_when_moving() -> None:
+        while program.index < 0:  # the program runs: the handlers are installed
+            await asyncio.sleep(0.01)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    stopper = asyncio.create_task(stop_when_moving())
+    async with asyncio.timeout(10):
+        await serve(controller, program)  # in this task: nothing runs between its end and the check
+    await stopper
+    left = [t for t in asyncio.all_tasks() if t is not asyncio.current_task() and not t.done()]
+    assert left == [] and not program.finished
