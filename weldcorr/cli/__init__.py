@@ -19,7 +19,8 @@ from weldcorr import __version__
 from weldcorr.errors import InputError, WeldcorrError
 
 # Sub-command modules, in the order ``--help`` lists them. A module missing here is skipped.
-SUBCOMMANDS = ("align", "scene", "serve", "demo", "calibrate", "check_calibration", "camera_check")
+SUBCOMMANDS = ("align", "scene", "serve", "demo", "calibrate", "check_calibration", "camera_check",
+               "plan")
 
 
 def build_parser() -> argparse.ArgumentParser:
