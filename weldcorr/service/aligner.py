@@ -237,7 +237,10 @@ class ProcessAligner:
         except BrokenProcessPool:
             with self._lock:
                 if self._previews is pool:
-                    self._previews = None
+                    self._previews = None  # the next picture starts a new one
+            pool.shutdown(wait=True, cancel_futures=True)  # its queues and pipes, now
+            log.error("the preview process ended while drawing a picture; a new one is started "
+                      "for the next")
             raise
 
     def close(self) -> None:
