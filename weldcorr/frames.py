@@ -144,12 +144,25 @@ def median_organized(frames: Sequence[np.ndarray], min_valid: int) -> np.ndarray
     """Per-pixel median of organized frames of one shape; NaN where fewer than ``min_valid``."""
     flat = [np.asarray(f, dtype=np.float32).reshape(-1, 3) for f in frames]
     H, W = np.shape(frames[0])[:2]
+    return _median_flat(flat, min_valid).reshape(H, W, 3)
+
+
+def median_at(frames: Sequence[np.ndarray], pixels: np.ndarray, min_valid: int) -> np.ndarray:
+    """(K, 3) float32: ``median_organized(frames, min_valid)`` at the flat pixel indices
+    ``pixels`` only, the same values, without combining the rest of the image."""
+    idx = np.asarray(pixels, dtype=np.intp)
+    flat = [np.asarray(np.asarray(f).reshape(-1, 3)[idx], dtype=np.float32) for f in frames]
+    return _median_flat(flat, min_valid)
+
+
+def _median_flat(flat: list[np.ndarray], min_valid: int) -> np.ndarray:
+    """The per-row median of the (N, 3) float32 arrays ``flat`` (one per frame)."""
     F, N = len(flat), flat[0].shape[0]
     valid = np.stack([return_mask(p) for p in flat])  # (F, N)
     if F == 1:
         out = flat[0].copy()
         out[~valid[0]] = np.nan
-        return out.reshape(H, W, 3)
+        return out
     zk = np.stack([p[:, 2] for p in flat])
     zk[~valid] = np.inf  # no return sorts last
     s = _transposition_sort(zk) if F <= _NETWORK_MAX_FRAMES else np.sort(zk, axis=0)
@@ -168,7 +181,7 @@ def median_organized(frames: Sequence[np.ndarray], min_valid: int) -> np.ndarray
     even = np.flatnonzero(i_hi != i_lo)
     out[even] = 0.5 * (out[even] + np.take(every, i_hi[even] * N + even, axis=0))
     out[n < max(1, min_valid)] = np.nan
-    return out.reshape(H, W, 3)
+    return out
 
 
 def median_voxel(

@@ -19,7 +19,8 @@ import numpy as np
 from weldcorr import frames as fr
 from weldcorr.config.pipeline import PipelineConfig
 from weldcorr.filters.clusters import keep_touching_clusters
-from weldcorr.filters.edges import remove_jump_edges
+from weldcorr.filters.edges import ray_angle_pairs, ray_angles, remove_jump_edges
+from weldcorr.filters.image_crop import ImageCrop, box_crop
 from weldcorr.filters.mls import mls_smooth
 from weldcorr.filters.outliers import remove_statistical_outliers
 from weldcorr.filters.plane import Plane, find_support_plane, plane_mask
@@ -134,15 +135,84 @@ def _combine(frames, cfg: PipelineConfig, with_sparse: bool, need: int) -> _Comb
     return _Combined(median, combined, few)
 
 
-def _edges(c: _Combined, cfg: PipelineConfig) -> _Combined:
+@dataclass(frozen=True)
+class _CropPlan:
+    """Where the per-pixel stages run (``crop`` of the image), with what the whole frame
+    decides for them: the intrinsics and the jump-edge test's median ray angles (of the median
+    and of the sparse frame)."""
+
+    crop: ImageCrop
+    intrinsics: object
+    angles: dict[tuple[int, int], float]
+    sparse_angles: dict[tuple[int, int], float] | None
+
+
+#: every this many pixels of the whole image the crop plan combines the frames (the pixels
+#: ``weldcorr.frames.estimate_intrinsics`` reads)
+_SAMPLE_STEP = 7
+
+
+def _crop_plan(frames, T_bc, box, cfg: PipelineConfig, need: int,
+               with_sparse: bool) -> _CropPlan | None:
+    """The image crop the per-pixel stages can run on without changing their result, from
+    the frames combined on a sparse set of pixels only; None: the whole image (the box does
+    not project, unorganized frames, no calibration or ROI, or a point of the box found
+    outside the crop)."""
+    roi = cfg.filters.roi
+    if not roi.image_crop or T_bc is None or box is None:
+        return None
+    if not all(fr.is_organized(np.asarray(f)) for f in frames):
+        return None
+    if len({np.shape(f) for f in frames}) != 1:
+        return None
+    H, W = np.shape(frames[0])[:2]
+    sample = np.arange(0, H * W, _SAMPLE_STEP)
+    e = cfg.filters.edges
+    pairs = ray_angle_pairs((H, W), e.connectivity) if e.enabled else {}
+    keys = list(pairs)
+    idx = np.concatenate([sample] + [np.concatenate(pairs[k]) for k in keys])
+    med = fr.median_at(frames, idx, need)
+    canvas = np.full((H * W, 3), np.nan, dtype=np.float32)  # the median at the sample pixels
+    canvas[sample] = med[:len(sample)]
+    intrinsics = intrinsics_for(cfg.model.camera, canvas.reshape(H, W, 3))
+    del canvas
+    pad = roi.image_pad_px + (e.dilation + 1 if e.enabled else 0)
+    crop = box_crop(*box, T_bc, intrinsics, (H, W), pad)
+    if crop is None or crop.whole:
+        return None
+    pts, inside = _in_base(med[:len(sample)], box, T_bc)
+    if len(inside) and not crop.contains(sample[inside]).all():
+        log.warning("image crop: a point of the region lies outside its projection (do the "
+                    "intrinsics fit the frames?); the whole image is used")
+        return None
+
+    def angles(values: np.ndarray) -> dict[tuple[int, int], float]:
+        out, at = {}, len(sample)
+        for k in keys:
+            n = len(pairs[k][0])
+            out[k] = (values[at:at + n], values[at + n:at + 2 * n])
+            at += 2 * n
+        return ray_angles(out)
+
+    sparse_angles = None
+    if with_sparse and e.enabled:
+        sparse_angles = angles(fr.median_at(frames, idx, cfg.frames.ray_min_frames))
+    log.debug("image crop rows %d:%d, columns %d:%d (%.1f %% of the image)", crop.r0,
+              crop.r1, crop.c0, crop.c1, 100 * crop.share)
+    return _CropPlan(crop, intrinsics, angles(med), sparse_angles)
+
+
+def _edges(c: _Combined, cfg: PipelineConfig, plan: _CropPlan | None = None) -> _Combined:
     """Jump edges removed from the median (and the sparse frame, judged with its neighbours
-    of fewer returns too)."""
+    of fewer returns too); on a crop with the whole frame's ray angles (``plan``)."""
     e = cfg.filters.edges
     args = (e.abs_m, e.rel, e.veil_angle_deg, e.connectivity, e.dilation, e.min_support)
-    median, n_edge = remove_jump_edges(c.median, *args)
+    median, n_edge = remove_jump_edges(c.median, *args,
+                                       None if plan is None else plan.angles)
     sparse = c.sparse
     if sparse is not None:
-        sparse, _ = remove_jump_edges(sparse, *args)
+        sparse, _ = remove_jump_edges(sparse, *args,
+                                      None if plan is None else plan.sparse_angles)
     log.debug("edges: %d jump-edge pixels removed", n_edge)
     return _Combined(median, sparse, c.few)
 
@@ -155,7 +225,7 @@ def _support_plane(pts: np.ndarray, region: PartRegion, cfg: PipelineConfig) -> 
 
 
 def _ray_points(frames, c: _Combined, pixels, box, plane, T_bc, intrinsics,
-                cfg: PipelineConfig) -> RayPoints:
+                cfg: PipelineConfig, crop: ImageCrop | None = None) -> RayPoints:
     """The mean of the frames consistent with each pixel's median (and how many frames each
     averages), the pixels' 4-neighbours and their rays, base frame."""
     parts = [(c.median, pixels)]
@@ -174,7 +244,8 @@ def _ray_points(frames, c: _Combined, pixels, box, plane, T_bc, intrinsics,
         neighbours = transform_points(T_bc, nb.reshape(-1, 3)).reshape(nb.shape)
         K = intrinsics  # their pixel rays: the part, where the fit puts it, says
         # where each ends (a neighbour may have no return, or a jittered one)
-        nd = fr.neighbour_rays(np.shape(frames[0])[:2], ray_pixels, K.fx, K.fy, K.cx, K.cy)
+        cx, cy = (K.cx, K.cy) if crop is None else crop.principal_point(K.cx, K.cy)
+        nd = fr.neighbour_rays(np.shape(frames[0])[:2], ray_pixels, K.fx, K.fy, cx, cy)
         neighbour_dirs = nd @ T_bc[:3, :3].T
     log.debug("ray refinement: %d measured points, %d with fewer returns than the median "
               "needs", len(measured), len(measured) - len(pixels))
@@ -256,16 +327,23 @@ def observe(frames: Sequence[np.ndarray], T_base_camera: np.ndarray | None, regi
     T_bc = None if T_base_camera is None else np.asarray(T_base_camera, dtype=np.float64)
     rays_wanted = _wants_rays(frames, T_bc, region, cfg)
     need = min(cfg.frames.min_valid_frames, len(frames))
-    with timer.stage("median"):
-        c = _combine(frames, cfg, rays_wanted and cfg.frames.ray_min_frames < need, need)
-    if flt.edges.enabled and T_bc is not None and np.ndim(c.median) == 3:  # camera coords
-        with timer.stage("edges"):
-            c = _edges(c, cfg)
-    intrinsics = intrinsics_for(cfg.model.camera, c.median if T_bc is not None else None)
+    with_sparse = rays_wanted and cfg.frames.ray_min_frames < need
     box = (roi_bounds(np.stack([region.lo, region.hi]), flt.roi.margin_m) if flt.roi.enabled
            else None)
+    n_input = int(np.prod(np.shape(frames[0])[:-1])) if len(frames) else 0
+    with timer.stage("crop"):  # the part's region in the image: the per-pixel stages' area
+        plan = _crop_plan(frames, T_bc, box, cfg, need, with_sparse)
+    crop = None if plan is None else plan.crop
+    if crop is not None:
+        frames = crop.frames(frames)
+    with timer.stage("median"):
+        c = _combine(frames, cfg, with_sparse, need)
+    if flt.edges.enabled and T_bc is not None and np.ndim(c.median) == 3:  # camera coords
+        with timer.stage("edges"):
+            c = _edges(c, cfg, plan)
+    intrinsics = (plan.intrinsics if plan is not None else
+                  intrinsics_for(cfg.model.camera, c.median if T_bc is not None else None))
     with timer.stage("to_base"):  # camera -> base frame, cropped early to the part's box
-        n_input = int(np.prod(np.shape(c.median)[:-1]))
         pts, pixels = _in_base(c.median, box, T_bc)
     sensor = SensorModel.prior(cfg.sensor)
     if cfg.sensor.measure and T_bc is not None and np.ndim(c.median) == 3 and len(pixels):
@@ -280,7 +358,7 @@ def observe(frames: Sequence[np.ndarray], T_base_camera: np.ndarray | None, regi
     rays = None
     if rays_wanted:
         with timer.stage("mean"):
-            rays = _ray_points(frames, c, pixels, box, plane, T_bc, intrinsics, cfg)
+            rays = _ray_points(frames, c, pixels, box, plane, T_bc, intrinsics, cfg, crop)
     pts, unsmoothed = _filtered(pts, region, cfg, timer)
     if sensor is not None and rays is None and flt.voxel.enabled and T_bc is not None:
         sensor = sensor.for_spacing(_voxel_spacing_px(unsmoothed, T_bc, intrinsics,
@@ -289,5 +367,6 @@ def observe(frames: Sequence[np.ndarray], T_base_camera: np.ndarray | None, regi
     return Observation(pts, viewpoint=None if T_bc is None else T_bc[:3, 3],
                        up=_up(plane, flt.plane.normal),
                        rays=rays if rays is not None else RayPoints(unsmoothed), plane=plane,
-                       frame=c.median, T_base_camera=T_bc, intrinsics=intrinsics,
+                       frame=c.median if crop is None else crop.paste(c.median),
+                       T_base_camera=T_bc, intrinsics=intrinsics,
                        sensor=sensor)

@@ -85,6 +85,15 @@ class RoiConfig(BaseModel):
         default=0.15, ge=0.0, le=1.0,
         description="grow the box by this; >= the largest expected shift"
     )
+    image_crop: bool = Field(
+        default=True, description="organized frames with a calibration: combine the frames, "
+        "remove jump edges and measure the sensor only on the box's projection into the image "
+        "(the same points as on the whole image, at the cost of the part's pixels)",
+    )
+    image_pad_px: int = Field(
+        default=4, ge=1, le=64, description="pixels added around the box's projection for the "
+        "points' lateral noise (the jump-edge test's reach is added to it)",
+    )
 
 
 class PlaneConfig(BaseModel):

@@ -56,16 +56,61 @@ def _dilate(mask: np.ndarray, steps: int) -> np.ndarray:
     return out
 
 
-def _ray_angle(a: np.ndarray, b: np.ndarray, both: np.ndarray, step: int = 8) -> float:
+#: the sparse grid of pixel pairs the median ray angle is taken over (every this many pixels)
+RAY_ANGLE_STEP = 8
+
+
+def _ray_angle(a: np.ndarray, b: np.ndarray, both: np.ndarray,
+               step: int = RAY_ANGLE_STEP) -> float:
     """Median angle (rad) between the rays through neighbouring pixels (a sparse grid of pairs)."""
     sub = both[::step, ::step]
-    pa = a[::step, ::step][sub].astype(np.float64)
-    pb = b[::step, ::step][sub].astype(np.float64)
+    return _median_sin(a[::step, ::step][sub], b[::step, ::step][sub])
+
+
+def _median_sin(a: np.ndarray, b: np.ndarray) -> float:
+    """Median sine of the angle between the rays through the points a[i] and b[i] (K, 3)."""
+    pa, pb = a.astype(np.float64), b.astype(np.float64)
     if len(pa) == 0:
         return 0.0
     cross = np.cross(pa, pb)
     sin = np.sqrt((cross * cross).sum(axis=1) / ((pa * pa).sum(axis=1) * (pb * pb).sum(axis=1)))
     return float(np.median(sin))
+
+
+def ray_angle_pairs(shape: tuple[int, int], connectivity: int = 8
+                    ) -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray]]:
+    """The flat pixel indices (a, b) of the pixel pairs an (H, W) frame's median ray angle is
+    taken over, per neighbour offset (dy, dx): pass the frame's points at them to
+    ``ray_angles`` to filter a crop of the frame exactly as the whole frame."""
+    H, W = shape
+    out = {}
+    for dy, dx in _OFFSETS_8 if connectivity == 8 else _OFFSETS_4:
+        if dy >= H or abs(dx) >= W:
+            continue
+        rows = np.arange(0, H - dy, RAY_ANGLE_STEP)
+        cols = np.arange(max(-dx, 0), W - max(dx, 0), RAY_ANGLE_STEP)
+        a = (rows[:, None] * W + cols[None, :]).ravel()
+        out[(dy, dx)] = (a, a + dy * W + dx)
+    return out
+
+
+def _returns(p: np.ndarray) -> np.ndarray:
+    """Which points (..., 3) float32 have a return: finite, not at the camera centre."""
+    x, y, z = p[..., 0], p[..., 1], p[..., 2]
+    r2 = x * x + y * y + z * z
+    return np.isfinite(np.sqrt(r2)) & (r2 > 0)
+
+
+def ray_angles(pairs: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]]
+               ) -> dict[tuple[int, int], float]:
+    """The median ray angle per offset from the frame's points (K, 3) at ``ray_angle_pairs``'
+    pixels: ``{offset: (points at a, points at b)}``."""
+    out = {}
+    for key, (a, b) in pairs.items():
+        a32, b32 = np.asarray(a, dtype=np.float32), np.asarray(b, dtype=np.float32)
+        both = _returns(a32) & _returns(b32)
+        out[key] = _median_sin(a32[both], b32[both])
+    return out
 
 def jump_edge_mask(
     frame: np.ndarray,
@@ -75,11 +120,14 @@ def jump_edge_mask(
     connectivity: int = 8,
     dilation: int = 0,
     min_support: int = 4,
+    angles: dict[tuple[int, int], float] | None = None,
 ) -> np.ndarray:
     """(H, W) bool mask of the pixels to remove from an organized (H, W, 3) frame.
 
     ``frame`` in camera coordinates (metres, camera at the origin), NaN = no return. See the
     module docstring for the tests; ``connectivity`` is 4 or 8, ``dilation`` in pixels.
+    ``angles``: the median ray angle per offset (``ray_angles``) of the whole frame this one is
+    a crop of; without them they are taken from this frame.
     """
     P = np.asarray(frame, dtype=np.float32)
     if P.ndim != 3 or P.shape[2] != 3:
@@ -107,7 +155,8 @@ def jump_edge_mask(
             if use_jump:
                 lim = np.maximum(near * np.float32(rel), np.float32(abs_m))
             if cot is not None:  # |dr| > lateral / tan(angle): the line runs along the ray
-                alpha = _ray_angle(P[sa], P[sb], both)
+                alpha = (angles[(dy, dx)] if angles is not None
+                         else _ray_angle(P[sa], P[sb], both))
                 np.minimum(lim, near * np.float32(alpha * cot), out=lim)
             bad = dr > lim
         good = both & ~bad
@@ -130,6 +179,7 @@ def remove_jump_edges(
     connectivity: int = 8,
     dilation: int = 0,
     min_support: int = 4,
+    angles: dict[tuple[int, int], float] | None = None,
 ) -> tuple[np.ndarray, int]:
     """The frame with jump-edge pixels set to NaN, and how many were removed.
 
@@ -140,7 +190,7 @@ def remove_jump_edges(
     if arr.ndim != 3 or arr.shape[2] != 3 or min(arr.shape[:2]) < 2:
         return frame, 0
     mask = jump_edge_mask(arr, abs_m, rel, veil_angle_deg, connectivity, dilation,
-                          min_support)
+                          min_support, angles)
     out = np.array(arr, dtype=np.result_type(arr.dtype, np.float32), copy=True)
     out[mask] = np.nan
     return out, int(mask.sum())
