@@ -15,6 +15,17 @@ refused, the worst accepted error, median times accepted / refused, and the cali
 predicted covariance (mean squared Mahalanobis distance of the true error / 6, 1 when the
 prediction is right; over the results with a finite covariance).
 
+Beside each scene, before the fit, ``weldcorr plan``'s prediction from the scene's camera pose,
+its preset and the part at its true pose (``plan_sigma_mm``, ``plan_sigma_deg``,
+``plan_acceptable``), and per preset and set how it agrees with the pipeline
+(``bench.camera_acceptance.agreement``).
+
+Acceptance criteria, per preset (``bench.camera_acceptance``; ``--check`` exits 1 when one
+fails, printing which): at least 95 % of the ±50 mm scenes and 90 % of the ±150 mm scenes
+accepted in target; none of them accepted outside the target; none accepted with a vertex more
+than 2 mm off; every adversarial scene (part missing, swapped, half occluded) refused; mean
+d2/6 between 0.7 and 1.5; and the same two shares over the scenes plan predicts reachable.
+
 Held-out seeds: scene ``i`` of set ``s`` (0 local, 1 global, 2 adversarial) of preset ``p``
 (its place in ``PRESETS``) has seed ``SEED * 10**6 + p * 10**4 + s * 10**3 + i``; the default
 SEED 29 puts every seed at 29,000,000 or above, where no other benchmark, test or tuning run
@@ -23,6 +34,7 @@ displacement; the scene's frames come from the same seed (``cad.scene.write_scen
 
     .venv/bin/python -m bench.camera_bench --local 3 --global 2 --out bench/results/camera
     .venv/bin/python -m bench.camera_bench --presets d435 --parts tunnel,flange --local 10
+    .venv/bin/python -m bench.camera_bench --out bench/results/camera --resume --check
 """
 
 from __future__ import annotations
@@ -38,6 +50,13 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.camera_acceptance import (
+    agreement,
+    criteria,
+    plan_columns,
+    print_agreement,
+    reachable_counts,
+)
 from bench.covariance_check import error_twist, mahalanobis
 from bench.pose_bench import (
     TARGET_MAX_MM,
@@ -116,8 +135,11 @@ def run_scene(spec: dict, scenes_dir: Path) -> dict:
     scene = load_scene(folder)
     part = PartModel.load(scene.model_path, units="mm")
     V = np.asarray(load_mesh(scene.model_path, "mm").vertices)
-    res = run_alignment(part, scene.frames, scene.T_base_camera,
-                        pipeline_config("local" if spec["set"] == "adversarial" else spec["set"]))
+    cfg = pipeline_config("local" if spec["set"] == "adversarial" else spec["set"])
+    t0 = time.perf_counter()
+    plan = plan_columns(spec, T_bc, cfg)  # before the fit: geometry and the preset only
+    plan["plan_ms"] = (time.perf_counter() - t0) * 1e3
+    res = run_alignment(part, scene.frames, scene.T_base_camera, cfg)
     err = vertex_errors_mm(V, scene.C_true, res.correction)
     rot = rotation_error_deg(scene.C_true, res.correction)
     opts = spec.get("opts", {})
@@ -147,7 +169,7 @@ def run_scene(spec: dict, scenes_dir: Path) -> dict:
         "d2": d2, "total_ms": total,
         "sensor": None if res.sensor is None else res.sensor.as_json(),
         "total_cached_ms": total - timings.get("model", 0.0),
-        "timings_ms": timings, "render_s": render_s,
+        "timings_ms": timings, "render_s": render_s, **plan,
     }
 
 
@@ -217,6 +239,8 @@ def summarize(rows: list[dict]) -> list[dict]:
                 "median_accepted_cached_ms": _median([r["total_cached_ms"] for r in acc]),
                 "covariance_results": len(d2),
                 "mahalanobis_d2_over_6": float(np.mean(d2)) / 6 if d2 else None,
+                **reachable_counts(sel),
+                "plan_agreement": agreement(sel) if set_name != "adversarial" else {},
             })
     return out
 
@@ -254,13 +278,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--adversarial", type=int, default=3, metavar="N",
                     help="scenes per preset with the part missing, swapped or half hidden, in "
                          "turn (default 3; each must be refused)")
-    ap.add_argument("--seed", type=int, default=SEED, help="held-out seed base (default 29)")
+    ap.add_argument("--seed", type=int, default=SEED,
+                    help="seed base: 29 (default) held out for acceptance, 0 for tuning")
     ap.add_argument("--out", type=Path, default=Path("bench/results/camera_bench"),
                     help="folder for results.json (and the scenes with --keep-scenes)")
     ap.add_argument("--keep-scenes", action="store_true", help="keep the rendered scenes")
     ap.add_argument("--in-view", action="store_true",
                     help="only count the scenes whose whole part is in view and in range "
                          "(nothing rendered or aligned) and exit")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep the scenes OUT/results.json already holds from a run with the "
+                         "same arguments and run only the others")
+    ap.add_argument("--check", action="store_true",
+                    help="check the acceptance criteria at the end: exit 1 when one fails, "
+                         "printing which")
     args = ap.parse_args(argv)
     presets = [p for p in args.presets.split(",") if p]
     parts = [p for p in args.parts.split(",") if p]
@@ -273,8 +304,8 @@ def main(argv: list[str] | None = None) -> int:
     if min(args.local, args.global_, args.adversarial) < 0 or (
             args.local + args.global_ + args.adversarial == 0):
         ap.error("--local, --global and --adversarial must be >= 0, and not all 0")
-    if args.seed < 1:
-        ap.error("--seed must be >= 1 (seeds below 10**6 belong to other runs)")
+    if args.seed < 0:
+        ap.error("--seed must be >= 0 (0: the tuning seeds, below 10**6; 29: held out)")
     specs = scene_specs(presets, parts, {"local": args.local, "global": args.global_,
                                          "adversarial": args.adversarial}, args.seed)
     if args.in_view:
@@ -283,13 +314,17 @@ def main(argv: list[str] | None = None) -> int:
                   f"{line['in_view']}/{line['scenes']}")
         return 0
     args.out.mkdir(parents=True, exist_ok=True)
-    rows: list[dict] = []
     out = args.out / "results.json"
     meta = {"presets": presets, "parts": parts, "local": args.local, "global": args.global_,
             "adversarial": args.adversarial, "seed": args.seed}
+    done = _resumed(out, meta) if args.resume else {}
+    rows: list[dict] = []
     with tempfile.TemporaryDirectory(prefix="camera_bench_") as tmp:
         scenes_dir = args.out / "scenes" if args.keep_scenes else Path(tmp)
         for spec in specs:
+            if spec["name"] in done:
+                rows.append(done[spec["name"]])
+                continue
             row = run_scene(spec, scenes_dir)
             rows.append(row)
             verdict = ("ACC" if row["in_target"] and row["set"] != "adversarial"
@@ -304,9 +339,37 @@ def main(argv: list[str] | None = None) -> int:
             # written after every scene, so a run stopped early keeps what it measured
             out.write_text(json.dumps({"args": meta, "complete": len(rows) == len(specs),
                                        "rows": rows, "summary": summarize(rows)}, indent=1))
-    print_table(summarize(rows))
+    summary = summarize(rows)
+    out.write_text(json.dumps({"args": meta, "complete": True, "rows": rows,
+                               "summary": summary}, indent=1))
+    print_table(summary)
+    print("plan's prediction against the pipeline (accepted shares; verdict counts; median "
+          "ratio of the fit's own sigma to plan's):")
+    print_agreement(summary)
     print(f"wrote {out}")
+    if args.check:
+        checked = criteria(summary)
+        for c in checked:
+            print(c.line())
+        failed = [c for c in checked if not c.passed]
+        if failed:
+            print(f"acceptance: {len(failed)} of {len(checked)} criteria FAILED: "
+                  + ", ".join(f"{c.preset} {c.name}" for c in failed))
+            return 1
+        print(f"acceptance: all {len(checked)} criteria hold")
     return 0
+
+
+def _resumed(out: Path, meta: dict) -> dict[str, dict]:
+    """The rows of an earlier run with the same arguments, by scene name (none otherwise)."""
+    try:
+        data = json.loads(out.read_text())
+    except (OSError, ValueError):
+        return {}
+    if data.get("args") != meta:
+        print(f"{out}: from a run with other arguments; starting afresh", flush=True)
+        return {}
+    return {r["name"]: r for r in data.get("rows", [])}
 
 
 if __name__ == "__main__":

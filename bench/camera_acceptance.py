@@ -1,0 +1,175 @@
+"""The camera benchmark's acceptance criteria, and plan's prediction beside each scene.
+
+Criteria, per preset (written down before any acceptance run; ``criteria`` checks them on
+``bench.camera_bench.summarize``'s lines):
+
+1. ``local_in_target``: at least 95 % of the ±50 mm / ±15 deg scenes accepted in target;
+2. ``global_in_target``: at least 90 % of the ±150 mm / ±45 deg scenes accepted in target;
+3. ``outside_target``: no scene of those two sets accepted outside the target;
+4. ``above_2mm``: none accepted with a vertex more than 2 mm off;
+5. ``adversarial``: every missing, swapped or half-occluded part refused;
+6. ``calibration``: mean squared Mahalanobis distance / 6 of the accepted and refused results
+   with a finite covariance, over the two sets, between 0.7 and 1.5;
+7. ``reachable_local_in_target`` / ``reachable_global_in_target``: the shares of 1 and 2 over
+   the scenes ``weldcorr plan`` predicts reachable (predicted 1 sigma within the gate limits,
+   the part wholly in view), so that "refusing is right where the camera cannot reach the
+   target" is measured, not claimed. A set with no reachable scene has nothing to check there.
+
+The "in target" test is ``bench.pose_bench``'s (mean vertex error <= 0.3 mm, max <= 1.0 mm,
+rotation <= 0.1 deg).
+
+``plan_columns`` is the prediction computed before the fit from the scene's camera pose, its
+preset's noise and the part at its true pose; ``agreement`` compares it with the pipeline's
+verdict and its own predicted sigma.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from dataclasses import dataclass
+
+import numpy as np
+
+LOCAL_SHARE = 0.95
+GLOBAL_SHARE = 0.90
+D2_RANGE = (0.7, 1.5)
+
+
+@dataclass(frozen=True)
+class Criterion:
+    """One criterion on one preset: its figure, the bound, and whether it holds."""
+
+    preset: str
+    name: str
+    value: float | None
+    bound: str
+    passed: bool
+
+    def line(self) -> str:
+        v = "-" if self.value is None else f"{self.value:.3g}"
+        return f"{self.preset:<17} {self.name:<28} {v:>7}  ({self.bound})  " + (
+            "ok" if self.passed else "FAILED")
+
+    def as_json(self) -> dict:
+        return {"preset": self.preset, "name": self.name, "value": self.value,
+                "bound": self.bound, "passed": self.passed}
+
+
+def plan_columns(spec: dict, T_base_camera: np.ndarray, cfg) -> dict:
+    """plan's prediction for a scene, before the fit: the preset's noise and frames, the
+    camera pose, the scene's part at its true pose ``spec["C"]``, the gate limits of ``cfg``."""
+    from cad.camera_presets import PRESETS
+    from weldcorr.plan.inputs import (
+        Limits,
+        Mounting,
+        Tolerance,
+        load_part,
+        preset_sensor,
+    )
+    from weldcorr.plan.prediction import Plan, predict_pose
+
+    preset = PRESETS[spec["preset"]]
+    plan = Plan(load_part(spec["part"]), preset, preset_sensor(preset), Mounting(T_base_camera),
+                Tolerance(0.0, 0.0), 1, preset.frames, 0, Limits.from_pipeline(cfg))
+    pred, _ = predict_pose(plan, np.asarray(spec["C"], dtype=float))
+
+    def num(x: float) -> float | None:
+        return float(x) if math.isfinite(x) else None
+
+    return {"plan_sigma_mm": num(pred.sigma_mm), "plan_sigma_deg": num(pred.sigma_deg),
+            "plan_in_view": pred.in_view, "plan_acceptable": pred.acceptable}
+
+
+def _share(num: int, den: int) -> float | None:
+    return num / den if den else None
+
+
+def reachable_counts(sel: list[dict]) -> dict:
+    """Over the rows plan predicts reachable: how many, and how many accepted in target."""
+    reach = [r for r in sel if r.get("plan_acceptable")]
+    return {"plan_reachable": len(reach),
+            "reachable_in_target": sum(r["accepted"] and r["in_target"] for r in reach)}
+
+
+def agreement(sel: list[dict]) -> dict:
+    """Predicted against measured over rows of the ±50 / ±150 mm sets that have plan's
+    columns: the predicted and the measured accepted share, the four verdict counts, and the
+    median ratio of the fit's own sigma to plan's (mm and deg) where both are finite."""
+    rows = [r for r in sel if "plan_acceptable" in r]
+    if not rows:
+        return {}
+    both = [r for r in rows if r["plan_acceptable"] and r["accepted"]]
+    ratio_mm = [r["sigma_mm"] / r["plan_sigma_mm"] for r in rows
+                if r.get("plan_sigma_mm") and _finite(r.get("sigma_mm"))]
+    ratio_deg = [r["sigma_deg"] / r["plan_sigma_deg"] for r in rows
+                 if r.get("plan_sigma_deg") and _finite(r.get("sigma_deg"))]
+    return {
+        "predicted_accepted_share": sum(r["plan_acceptable"] for r in rows) / len(rows),
+        "measured_accepted_share": sum(r["accepted"] for r in rows) / len(rows),
+        "predicted_and_accepted": len(both),
+        "predicted_but_refused": sum(r["plan_acceptable"] and not r["accepted"] for r in rows),
+        "unpredicted_but_accepted": sum(not r["plan_acceptable"] and r["accepted"]
+                                        for r in rows),
+        "neither": sum(not r["plan_acceptable"] and not r["accepted"] for r in rows),
+        "sigma_mm_ratio_median": statistics.median(ratio_mm) if ratio_mm else None,
+        "sigma_deg_ratio_median": statistics.median(ratio_deg) if ratio_deg else None,
+        "sigma_ratio_scenes": len(ratio_mm),
+    }
+
+
+def _finite(x) -> bool:
+    return x is not None and math.isfinite(x)
+
+
+def criteria(summary: list[dict]) -> list[Criterion]:
+    """Every criterion of the module docstring, per preset in ``summary`` (the sets a run did
+    not include are not checked)."""
+    out: list[Criterion] = []
+    by = {(s["preset"], s["set"]): s for s in summary}
+    for preset in dict.fromkeys(s["preset"] for s in summary):
+        for set_name, share, name in (("local", LOCAL_SHARE, "local_in_target"),
+                                      ("global", GLOBAL_SHARE, "global_in_target")):
+            s = by.get((preset, set_name))
+            if s is None or not s["scenes"]:
+                continue
+            v = s["accepted_in_target"] / s["scenes"]
+            out.append(Criterion(preset, name, v, f">= {share:.2f}", v >= share))
+            reach = s.get("plan_reachable", 0)
+            if reach:
+                v = s["reachable_in_target"] / reach
+                out.append(Criterion(preset, f"reachable_{name}", v,
+                                     f">= {share:.2f} of {reach} reachable", v >= share))
+        s = by.get((preset, "all"))
+        if s is not None and s["scenes"]:
+            out.append(Criterion(preset, "outside_target", s["accepted_outside_target"], "== 0",
+                                 s["accepted_outside_target"] == 0))
+            out.append(Criterion(preset, "above_2mm", s["accepted_above_2mm"], "== 0",
+                                 s["accepted_above_2mm"] == 0))
+            d2 = s["mahalanobis_d2_over_6"]
+            lo, hi = D2_RANGE
+            out.append(Criterion(preset, "calibration", d2, f"{lo}-{hi} d2/6",
+                                 d2 is not None and lo <= d2 <= hi))
+        s = by.get((preset, "adversarial"))
+        if s is not None and s["scenes"]:
+            out.append(Criterion(preset, "adversarial", s["accepted_adversarial"],
+                                 f"== 0 of {s['scenes']}", s["accepted_adversarial"] == 0))
+    return out
+
+
+def print_agreement(summary: list[dict]) -> None:
+    """plan's prediction against the pipeline, per preset and set."""
+    print(f"{'preset':<17} {'set':<7} {'plan acc':>8} {'measured':>8} {'both':>5} "
+          f"{'plan-only':>9} {'fit-only':>8} {'fit/plan sigma mm':>17} {'deg':>6}")
+    for s in summary:
+        a = s.get("plan_agreement")
+        if not a or s["set"] == "adversarial":
+            continue
+
+        def f(x):
+            return "-" if x is None else f"{x:.2f}"
+
+        print(f"{s['preset']:<17} {s['set']:<7} {a['predicted_accepted_share']:>8.2f} "
+              f"{a['measured_accepted_share']:>8.2f} {a['predicted_and_accepted']:>5} "
+              f"{a['predicted_but_refused']:>9} {a['unpredicted_but_accepted']:>8} "
+              f"{f(a['sigma_mm_ratio_median']):>17} {f(a['sigma_deg_ratio_median']):>6}")
