@@ -17,6 +17,7 @@ from weldcorr.errors import InputError
 from weldcorr.reasons import messages
 from weldcorr.service.auth import Principal
 from weldcorr.service.frames_codec import frames_match
+from weldcorr.service.retention import Hold
 from weldcorr.sources.base import check_frames
 
 if TYPE_CHECKING:
@@ -40,8 +41,10 @@ class CellCycle:
         aids: list[int] = []
         rounds: list[dict[str, Any]] = []
         try:
-            with rt.admit(f"cycle ({name}) for {who.name}"):
-                cid = await rt.on_worker(rt.capture_job, who.name, n)
+            # the cycle's captures are held (retention leaves their frames) until its last
+            # alignment: a capture taken meanwhile must not delete what a retry extends
+            with rt.admit(f"cycle ({name}) for {who.name}"), rt.store.holds.holding() as hold:
+                cid = await rt.on_worker(rt.capture_job, who.name, n, hold)
                 aid = await rt.on_worker(rt.align_job, who.name, cid, name)
                 aids.append(aid)
                 for _ in range(rt.cfg.retry.rounds):
@@ -51,7 +54,7 @@ class CellCycle:
                     log.info("cycle: alignment %d of capture %d was refused only as uncertain; "
                              "%d more frames of the same scene", aid, cid, more)
                     try:
-                        new = await rt.on_worker(self.more_job, who.name, cid, more)
+                        new = await rt.on_worker(self.more_job, who.name, cid, more, hold)
                     except InputError as exc:  # no more frames to be had: the refusal stands
                         log.warning("cycle: no retry of alignment %d: %s", aid, exc)
                         break
@@ -85,9 +88,9 @@ class CellCycle:
             return 0
         return rt.cfg.retry.frames
 
-    def more_job(self, who: str, cid: int, n: int) -> int:
+    def more_job(self, who: str, cid: int, n: int, hold: Hold | None = None) -> int:
         """A new capture: capture ``cid``'s frames and ``n`` more of the same scene (runs on the
-        cell's worker)."""
+        cell's worker; held by ``hold`` when given)."""
         rt = self.rt
         first = rt.store.frames(cid)
         cap = rt.source.more(n)  # type: ignore[attr-defined] - checked by retry_frames
@@ -100,7 +103,7 @@ class CellCycle:
             "T_base_camera"]
         meta = {**cap.meta, "extends_capture": cid, "frames_added": len(cap.frames)}
         new = rt.store.add_capture(requested_by=who, source=rt.source.name, frames=frames,
-                                   T_base_camera=T, meta=meta)
+                                   T_base_camera=T, meta=meta, hold=hold)
         log.info("capture %d: the %d frames of capture %d and %d more from %s for %s", new,
                  len(first), cid, len(cap.frames), rt.source.name, who)
         return new

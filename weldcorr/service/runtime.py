@@ -31,6 +31,7 @@ from weldcorr.service.cycle import CellCycle
 from weldcorr.service.metrics import Metrics
 from weldcorr.service.permissions import secure_data_dir
 from weldcorr.service.provenance import Provenance
+from weldcorr.service.retention import Hold
 from weldcorr.service.store import Store
 from weldcorr.sources import CameraSource, open_source
 
@@ -118,11 +119,12 @@ class CellRuntime:
         return await asyncio.get_running_loop().run_in_executor(self._worker, ctx.run, fn, *args)
 
     # capture ----------------------------------------------------------------------------------
-    def capture_job(self, who: str, n: int) -> int:
+    def capture_job(self, who: str, n: int, hold: Hold | None = None) -> int:
+        """A capture of ``n`` frames (held by ``hold`` when given: a cycle still needs it)."""
         cap = self.source.capture(n)
         return self.store.add_capture(requested_by=who, source=self.source.name,
                                       frames=cap.frames, T_base_camera=cap.T_base_camera,
-                                      meta=cap.meta)
+                                      meta=cap.meta, hold=hold)
 
     async def capture(self, who: Principal, n: int | None) -> dict[str, Any]:
         n = n or self.cfg.camera.frames
@@ -213,7 +215,9 @@ class CellRuntime:
     async def align(self, who: Principal, cid: int, part: str | None) -> dict[str, Any]:
         name = self.part_name(part)
         self.capture_row(cid)
-        with self.admit(f"alignment of capture {cid} for {who.name}"):
+        with self.admit(f"alignment of capture {cid} for {who.name}"), \
+                self.store.holds.holding() as hold:
+            hold.add(cid)  # retention leaves its frames while the alignment waits and runs
             aid = await self.on_worker(self.align_job, who.name, cid, name)
         self.schedule_preview(aid)
         return self.alignment_row(aid)

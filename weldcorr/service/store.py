@@ -34,6 +34,7 @@ from weldcorr.errors import ConfigError, ConflictError, NotFoundError
 from weldcorr.service import frames_codec, migrations
 from weldcorr.service.dirlock import DataDirLock
 from weldcorr.service.logs import current_request_id
+from weldcorr.service.retention import CaptureHolds, Hold, purge_candidates
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +59,7 @@ class Store:
         self.data_dir = Path(data_dir).absolute()  # not the working directory's to change
         self.path = self.data_dir / "weldcorr.db"
         self.retention = retention or RetentionConfig()
+        self.holds = CaptureHolds()  # captures a job still needs: retention leaves them
         self.events = events
         try:
             for folder in (self.data_dir / "captures", self.data_dir / "previews"):
@@ -165,9 +167,11 @@ class Store:
 
     # captures ---------------------------------------------------------------------------------
     def add_capture(self, *, requested_by: str, source: str, frames: list[np.ndarray],
-                    T_base_camera: np.ndarray | None, meta: dict[str, Any]) -> int:
+                    T_base_camera: np.ndarray | None, meta: dict[str, Any],
+                    hold: Hold | None = None) -> int:
         """Record a capture: the row (incomplete), its frames, then the row marked complete;
-        then retention. Returns the capture id."""
+        then retention. Returns the capture id. With ``hold``, the capture is held by it
+        (retention leaves its frames) from before the first retention that could delete them."""
         cur = self._exec(
             "INSERT INTO captures (created_at, requested_by, source, n_frames, shape, frames_dir,"
             " T_base_camera, meta, complete, frames_format, request_id)"
@@ -188,20 +192,23 @@ class Store:
                    (frames_codec.folder_bytes(folder) or size, cid))
         if self.events is not None:
             self.events.capture(meta)
+        if hold is not None:
+            hold.add(cid)
         self.apply_retention(keep=cid)
         return cid
 
     def apply_retention(self, keep: int | None = None, now: float | None = None) -> list[int]:
-        """Delete frames past the configured caps, oldest first (never capture ``keep`` nor the
-        newest); returns the ids whose frames were deleted."""
-        from weldcorr.service.retention import purge_candidates
-
-        rows = self._all("SELECT id, created_at, frames_bytes FROM captures WHERE complete=1"
-                         " AND purged_at IS NULL ORDER BY id")
-        ids = purge_candidates(rows, self.retention, keep=keep,
-                               now=time.time() if now is None else now)
-        for cid, why in ids:
-            self.purge_frames(cid, why)
+        """Delete frames past the configured caps, oldest first (never capture ``keep``, the
+        newest, nor one in :attr:`holds`); returns the ids whose frames were deleted."""
+        with self.holds.lock:  # chosen and marked before a new hold can be taken
+            rows = self._all("SELECT id, created_at, frames_bytes FROM captures WHERE complete=1"
+                             " AND purged_at IS NULL ORDER BY id")
+            protected = self.holds.held() | ({keep} if keep is not None else set())
+            ids = purge_candidates(rows, self.retention, keep=protected,
+                                   now=time.time() if now is None else now)
+            dirs = [self._mark_purged(cid, why) for cid, why in ids]
+        for (cid, _), frames_dir in zip(ids, dirs, strict=True):
+            self._delete_frames(cid, frames_dir)
         if ids:
             log.info("retention: frames of %d capture(s) deleted (%s)", len(ids),
                      ", ".join(f"{c}: {w}" for c, w in ids))
@@ -210,12 +217,17 @@ class Store:
 
     def purge_frames(self, cid: int, reason: str) -> None:
         """Delete capture ``cid``'s frames; its row stays and says when and why."""
+        self._delete_frames(cid, self._mark_purged(cid, reason))
+
+    def _mark_purged(self, cid: int, reason: str) -> str:
+        """Mark capture ``cid``'s frames deleted (aligning it is refused from now on); returns
+        its frames folder."""
         row = self._one("SELECT frames_dir FROM captures WHERE id=?", (cid,))
         if row is None:
             raise NotFoundError(f"capture {cid} does not exist")
         self._exec("UPDATE captures SET purged_at=?, purge_reason=? WHERE id=?",
                    (time.time(), reason, cid))
-        self._delete_frames(cid, row["frames_dir"])
+        return row["frames_dir"]
 
     def capture(self, cid: int) -> dict[str, Any] | None:
         row = self._one("SELECT * FROM captures WHERE id=?", (cid,))
