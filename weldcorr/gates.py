@@ -12,9 +12,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from weldcorr.advice import advise
 from weldcorr.config.gates import GatesConfig
+from weldcorr.gate_limits import GateLimits
 from weldcorr.reasons import Reason, ReasonCode, uncertain_only
 from weldcorr.registration.result import RegistrationResult, rotation_angle, shift_of
+from weldcorr.sensor import SensorModel
 
 log = logging.getLogger(__name__)
 
@@ -71,31 +74,36 @@ def _correction_reasons(T: np.ndarray, centre, cfg: GatesConfig) -> list[Reason]
 
 
 def evaluate(result: RegistrationResult, cfg: GatesConfig | None = None,
-             free_space: float | None = None) -> Verdict:
+             free_space: float | None = None, sensor: SensorModel | None = None) -> Verdict:
     """Check a registration result against every gate (the result itself is not changed).
 
     ``free_space``: the share of the visible model points the camera saw through at the
     result's pose (``weldcorr.free_space``), when it could be checked (organized frames, a
-    calibration and a mesh); None or NaN leaves that gate out.
+    calibration and a mesh); None or NaN leaves that gate out. ``sensor``: the capture's
+    sensor model (``Observation.sensor``): the limits set to ``"auto"`` follow its noise
+    (``weldcorr.gate_limits``), and each reason's advice reads it; None: the fixed limits.
     """
     cfg = cfg or GatesConfig()
+    limits = GateLimits.of(cfg, sensor, int(result.constraint.n_points))
     reasons = _correction_reasons(result.T, result.centre_m, cfg)
-    reasons += _fit_reasons(result, cfg)
-    reasons += _constraint_reasons(result.constraint, cfg)
-    reasons += _peak_reasons(result.peak, cfg)
+    reasons += _fit_reasons(result, cfg, limits)
+    reasons += _constraint_reasons(result.constraint, limits)
+    reasons += _peak_reasons(result.peak, limits)
     reasons += _uncertainty_reasons(result.uncertainty, cfg)
     if free_space is not None and _finite(free_space) and free_space > cfg.max_free_space:
         reasons.append(Reason(Code.SEE_THROUGH,
                               f"the camera sees through {100 * free_space:.1f} % of the part "
                               f"where the pose puts it (> max {100 * cfg.max_free_space:g} %)",
                               {"value": free_space, "limit": cfg.max_free_space}))
+    reasons = [advise(r, result, sensor) for r in reasons]
     verdict = Verdict(accepted=not reasons, reasons=tuple(reasons))
     log.info("gates: %s%s", "accepted" if verdict.accepted else "rejected",
              "" if verdict.accepted else ": " + "; ".join(map(str, reasons)))
     return verdict
 
 
-def _fit_reasons(result: RegistrationResult, cfg: GatesConfig) -> list[Reason]:
+def _fit_reasons(result: RegistrationResult, cfg: GatesConfig,
+                 limits: GateLimits) -> list[Reason]:
     """Fitness and inlier RMSE against their limits."""
     reasons = []
     if not _finite(result.fitness):
@@ -106,41 +114,65 @@ def _fit_reasons(result: RegistrationResult, cfg: GatesConfig) -> list[Reason]:
                               {"value": result.fitness, "limit": cfg.min_fitness}))
     if not _finite(result.rmse_m):
         reasons.append(Reason(Code.RMSE, "inlier RMSE is not a number"))
-    elif result.rmse_m * 1e3 > cfg.max_rmse_mm:
+    elif result.rmse_m * 1e3 > limits.max_rmse_mm:
+        why = ("" if cfg.max_rmse_mm != "auto" or limits.noise_mm is None else
+               f" ({cfg.rmse_noise_factor:g} x the measured noise of one frame, "
+               f"{limits.noise_mm:.2f} mm)")
+        figures = {"value_mm": result.rmse_m * 1e3, "limit_mm": limits.max_rmse_mm}
+        if limits.noise_mm is not None:
+            figures["noise_mm"] = limits.noise_mm
         reasons.append(Reason(Code.RMSE, f"inlier RMSE {result.rmse_m * 1e3:.2f} mm > max "
-                              f"{cfg.max_rmse_mm:g} mm",
-                              {"value_mm": result.rmse_m * 1e3, "limit_mm": cfg.max_rmse_mm}))
+                              f"{limits.max_rmse_mm:.3g} mm{why}", figures))
     return reasons
 
 
-def _constraint_reasons(c, cfg: GatesConfig) -> list[Reason]:
-    """Every pose direction's information against ``min_constraint``."""
+def _constraint_reasons(c, limits: GateLimits) -> list[Reason]:
+    """Every pose direction's information against ``min_constraint`` (as ``limits`` sets it)."""
     values = list(c.eigenvalues)
     if len(values) != 6 or not all(_finite(v) for v in values):
         return [Reason(Code.WEAKLY_CONSTRAINED, "fit constraint is unknown")]
     weak = [(name, value) for name, value in zip(_weak_names(c), values, strict=False)
-            if value < cfg.min_constraint]
+            if value < limits.min_constraint]
     if not weak:
         return []
     return [Reason(Code.WEAKLY_CONSTRAINED,
-                   f"weakly constrained (< {cfg.min_constraint:g}): "
+                   f"weakly constrained (< {limits.min_constraint:.2g}): "
                    + ", ".join(f"{name} ({value:.4f})" for name, value in weak),
-                   {"value": min(v for _, v in weak), "limit": cfg.min_constraint})]
+                   {"value": min(v for _, v in weak), "limit": limits.min_constraint})]
 
 
-def _peak_reasons(peak, cfg: GatesConfig) -> list[Reason]:
-    """Whether every probe of the fit lowered fitness (left out when probing was off)."""
-    if peak.checked and not _finite(peak.gain):
+def _peak_reasons(peak, limits: GateLimits) -> list[Reason]:
+    """Whether every probe of the fit lowered fitness (left out when probing was off): by
+    ``min_fitness_drop``, or, where that is automatic and the probes' counts are known,
+    significantly for its own count noise (``weldcorr.gate_limits``)."""
+    if not peak.checked:
+        return []
+    if not _finite(peak.gain):
         return [Reason(Code.NOT_A_PEAK, "fitness peak is unknown (the fit could not be probed)")]
-    if peak.checked and (peak.gain >= 0.0 or -peak.gain < cfg.min_fitness_drop):
+    least = peak.least_significant()
+    if limits.min_fitness_drop is None and least is not None:
+        z = limits.peak_significance
+        if least.drop >= 1 and least.significance >= z:
+            return []
+        return [Reason(Code.NOT_A_PEAK,
+                       f"not a peak of fitness: moving the part {abs(least.step_m) * 1e3:.0f} "
+                       f"mm along one of its weakest directions ({least.direction}) loses "
+                       f"{least.lost} and gains {least.gained} of {peak.probed} samples, "
+                       f"{least.significance:.1f} standard deviations of that count (each "
+                       f"probe must lose at least {z:g}): the data do not hold the part where "
+                       "the fit put it",
+                       {"gain": -least.drop / max(peak.probed, 1),
+                        "step_mm": least.step_m * 1e3, "significance": least.significance,
+                        "limit": z, "lost": least.lost, "gained": least.gained,
+                        "probed": peak.probed})]
+    need = 0.001 if limits.min_fitness_drop is None else limits.min_fitness_drop
+    if peak.gain >= 0.0 or -peak.gain < need:
         return [Reason(Code.NOT_A_PEAK,
                        f"not a peak of fitness: moving the part {abs(peak.step_m) * 1e3:.0f} mm "
                        f"along one of its weakest directions ({peak.direction}) changes fitness "
                        f"by {peak.gain:+.4f} (each probe must lower it by at least "
-                       f"{cfg.min_fitness_drop:g}): the data do not hold the part where the fit "
-                       "put it",
-                       {"gain": peak.gain, "step_mm": peak.step_m * 1e3,
-                        "limit": cfg.min_fitness_drop})]
+                       f"{need:g}): the data do not hold the part where the fit put it",
+                       {"gain": peak.gain, "step_mm": peak.step_m * 1e3, "limit": need})]
     return []
 
 

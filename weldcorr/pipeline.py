@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from weldcorr import gates
+from weldcorr.advice import advise
 from weldcorr.config.pipeline import PipelineConfig
 from weldcorr.free_space import FreeSpace, free_space_violation
 from weldcorr.kuka import KukaPose, kuka_from_matrix
@@ -109,7 +110,7 @@ class AlignmentResult:
         if math.isfinite(self.free_space):
             lines.append(f"camera sees through {100 * self.free_space:.1f} % of the part "
                          "at this pose")
-        lines += [f"reason: {r}" for r in self.reasons]
+        lines += [f"reason: {r.text}" for r in self.reasons]
         return lines
 
     def corrected_model_points(self) -> np.ndarray:
@@ -172,9 +173,10 @@ def _too_few_points(obs: Observation, cfg: PipelineConfig) -> Reason | None:
     need = cfg.filters.min_scene_points
     if len(obs.points) >= need:
         return None
-    return Reason(ReasonCode.PART_MISSING,
-                  f"scene has {len(obs.points)} points after filtering (need at least {need}): "
-                  "part missing or outside the ROI", {"value": len(obs.points), "limit": need})
+    return advise(Reason(ReasonCode.PART_MISSING,
+                         f"scene has {len(obs.points)} points after filtering (need at least "
+                         f"{need}): part missing or outside the ROI",
+                         {"value": len(obs.points), "limit": need}))
 
 
 def _result(reg: RegistrationResult, verdict: gates.Verdict, fs: FreeSpace, obs: Observation,
@@ -225,7 +227,8 @@ def run_alignment(
     free_space = FreeSpaceCheck(part, cfg, obs)
 
     def accept(result: RegistrationResult) -> bool:
-        return gates.evaluate(result, cfg.gates, free_space(result.T).share).accepted
+        return gates.evaluate(result, cfg.gates, free_space(result.T).share,
+                              obs.sensor).accepted
 
     log.info("table normal (base frame) %s, from the %s", np.round(obs.up, 4).tolist(),
              "support plane found" if obs.plane is not None else "configuration")
@@ -233,7 +236,7 @@ def run_alignment(
         reg = align(model, obs, cfg.registration, accept)
     with timer.stage("gates"):
         fs = free_space(reg.T)
-        verdict = gates.evaluate(reg, cfg.gates, fs.share)
+        verdict = gates.evaluate(reg, cfg.gates, fs.share, obs.sensor)
     result = _result(reg, verdict, fs, obs, model, timer)
     log.info("alignment %s: kuka=%s fitness=%.3f rmse=%.2f mm method=%s reasons=%s",
              "accepted" if result.accepted else "rejected",

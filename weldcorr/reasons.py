@@ -47,6 +47,26 @@ class ReasonCode(StrEnum):
     SEE_THROUGH = "see_through"
 
 
+class Advice(StrEnum):
+    """What would help a refused capture (the values are the JSON ``advice`` strings): decided
+    by the gates from the figures behind the refusal (``weldcorr.advice``)."""
+
+    #: more frames of the same scene average the part of the noise that changes between frames
+    MORE_FRAMES = "more_frames"
+    #: the camera's noise grows with the range: a nearer camera (or one less far off) holds the
+    #: part more tightly
+    NEARER_CAMERA = "nearer_camera"
+    #: the camera does not see the faces that hold a direction of the pose (the message names
+    #: it): another viewing angle, or clamps out of the way of those faces
+    OTHER_ANGLE = "other_angle"
+    #: the part is missing, another part, hidden, moved beyond the limits or outside the
+    #: region of interest: check the fixture and the part
+    CHECK_PART = "check_part"
+    #: the scene lies farther from the model than the camera's noise explains: check the
+    #: camera's calibration and the model (units, revision)
+    CHECK_CALIBRATION = "check_calibration"
+
+
 def _figure(value: object) -> float | None:
     """A JSON-safe figure: None for NaN / inf."""
     x = float(value)  # type: ignore[arg-type]
@@ -61,6 +81,8 @@ class Reason:
     code: ReasonCode
     message: str
     figures: Mapping[str, float] = field(default_factory=dict)
+    advice: tuple[Advice, ...] = ()
+    help: str = ""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "code", ReasonCode(self.code))  # ValueError for an unknown code
@@ -68,20 +90,33 @@ class Reason:
             raise ValueError("a refusal reason needs a message")
         figures = {str(k): float(v) for k, v in dict(self.figures).items()}
         object.__setattr__(self, "figures", MappingProxyType(figures))
+        advice = tuple(dict.fromkeys(Advice(a) for a in self.advice))  # ValueError: unknown
+        object.__setattr__(self, "advice", advice)
+        if not isinstance(self.help, str):
+            raise ValueError("a refusal reason's help must be text")
 
     def __str__(self) -> str:
         return self.message
 
+    @property
+    def text(self) -> str:
+        """The message with what would help (the human text of a refusal)."""
+        return f"{self.message}; what would help: {self.help}" if self.help else self.message
+
     def as_json(self) -> dict:
-        """``{"code", "message", "figures"}``; non-finite figures are written as null."""
+        """``{"code", "message", "figures", "advice", "help"}``; non-finite figures are written
+        as null; ``advice`` the codes of what would help, ``help`` the same in words."""
         return {"code": self.code.value, "message": self.message,
-                "figures": {k: _figure(v) for k, v in self.figures.items()}}
+                "figures": {k: _figure(v) for k, v in self.figures.items()},
+                "advice": [a.value for a in self.advice], "help": self.help}
 
     @classmethod
     def from_json(cls, data: Mapping) -> Reason:
-        """The inverse of ``as_json`` (a null figure comes back as NaN)."""
+        """The inverse of ``as_json`` (a null figure comes back as NaN; a reason stored
+        without advice has none)."""
         figures = {k: math.nan if v is None else v for k, v in (data.get("figures") or {}).items()}
-        return cls(ReasonCode(data["code"]), str(data["message"]), figures)
+        return cls(ReasonCode(data["code"]), str(data["message"]), figures,
+                   tuple(data.get("advice") or ()), str(data.get("help") or ""))
 
 
 def messages(reasons: Iterable[Reason | Mapping | str]) -> list[str]:

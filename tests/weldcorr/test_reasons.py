@@ -24,7 +24,7 @@ def test_json_form_round_trips_and_writes_non_finite_figures_as_null():
     r = Reason(ReasonCode.NOT_A_PEAK, "not a peak", {"gain": math.nan, "step_mm": 8.0})
     data = r.as_json()
     assert data == {"code": "not_a_peak", "message": "not a peak",
-                    "figures": {"gain": None, "step_mm": 8.0}}
+                    "figures": {"gain": None, "step_mm": 8.0}, "advice": [], "help": ""}
     back = Reason.from_json(data)
     assert back.code is r.code and back.message == r.message and math.isnan(back.figures["gain"])
 

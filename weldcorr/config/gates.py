@@ -5,7 +5,15 @@ Units are in the names (mm, deg) because integrators set these by hand, in the r
 
 from __future__ import annotations
 
+from typing import Annotated, Literal
+
 from pydantic import BaseModel, ConfigDict, Field
+
+#: A limit the gates derive from the capture's measured noise (``weldcorr/gate_limits.py``).
+Auto = Literal["auto"]
+_Positive = Annotated[float, Field(gt=0.0)]
+_Share = Annotated[float, Field(ge=0.0, le=1.0)]
+_NonNegative = Annotated[float, Field(ge=0.0)]
 
 
 class GatesConfig(BaseModel):
@@ -18,10 +26,33 @@ class GatesConfig(BaseModel):
     max_rotation_deg: float = Field(default=60.0, gt=0.0)
     min_fitness: float = Field(default=0.7, ge=0.0, le=1.0,
                                description="share of model points matched within tolerance")
-    max_rmse_mm: float = Field(default=2.5, gt=0.0, description="inlier RMS distance")
-    min_constraint: float = Field(
-        default=0.001, ge=0.0,
-        description="least normalized information per direction (see docs/registration.md)",
+    max_rmse_mm: _Positive | Auto = Field(
+        default="auto",
+        description="inlier RMS distance; auto: rmse_noise_factor times the capture's measured "
+        "noise (one frame), at least rmse_floor_mm and at most 2.5 mm (2.5 mm without a "
+        "measured noise)",
+    )
+    rmse_noise_factor: float = Field(
+        default=2.0, gt=0.0,
+        description="max_rmse_mm = auto: the limit in units of the measured noise of one frame "
+        "(correct fits sit at 0.2-0.5 of it over 5 frames, up to 1 with one frame)",
+    )
+    rmse_floor_mm: float = Field(
+        default=0.25, gt=0.0,
+        description="max_rmse_mm = auto: the limit never falls below this (what the model, "
+        "the voxel grid and the smoothing leave on a precise camera)",
+    )
+    min_constraint: _NonNegative | Auto = Field(
+        default="auto",
+        description="least normalized information per direction (see docs/registration.md); "
+        "auto: 0.001 for a camera as noisy as the Kinect v2 at 0.7 m or noisier, lower (not "
+        "below constraint_floor) as the capture's measured noise holds each direction more "
+        "tightly",
+    )
+    constraint_floor: float = Field(
+        default=0.0003, ge=0.0,
+        description="min_constraint = auto: the least limit, however precise the camera "
+        "(the ray refinement's own min_information: a direction below it is left unheld)",
     )
     max_free_space: float = Field(
         default=0.05, ge=0.0, le=1.0,
@@ -32,11 +63,18 @@ class GatesConfig(BaseModel):
         default=10.0, gt=0.0,
         description="a measurement this far behind a model point sees through it",
     )
-    min_fitness_drop: float = Field(
-        default=0.001, ge=0.0, le=1.0,
+    min_fitness_drop: _Share | Auto = Field(
+        default="auto",
         description="each probe of the fit (moved a few mm along one of its weakest directions) "
         "must lower fitness, and by at least this: a held fit is a peak of fitness (see "
-        "weldcorr/registration/peak.py; 0.001 is 3 of 3000 model samples)",
+        "weldcorr/registration/peak.py; 0.001 is 3 of 3000 model samples); auto: by at least "
+        "peak_significance standard deviations of the count of samples whose inlier status "
+        "the probe changed, and by at least one sample",
+    )
+    peak_significance: float = Field(
+        default=2.0, ge=0.0,
+        description="min_fitness_drop = auto: the drop each probe must cause, in standard "
+        "deviations of its own count noise (sqrt of the samples that changed status)",
     )
     max_uncertainty_mm: float = Field(
         default=0.14, gt=0.0,

@@ -13,7 +13,7 @@ were chosen by ``bench/pose_bench.py`` (see docs/registration.md for the figures
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, model_validator
 
@@ -309,6 +309,14 @@ class PeakConfig(BaseModel):
     )
     directions: int = Field(
         default=2, ge=0, le=6, description="how many of the weakest eigen-directions are probed"
+    )
+    tolerance_m: Annotated[float, Field(gt=0.0)] | Literal["auto"] = Field(
+        default="auto",
+        description="a probed sample is an inlier within this of the scene; auto: 6 times the "
+        "capture's measured noise of one point (over its frames), at least 1.5 mm and at most "
+        "quality.fitness_tolerance_m (the fitness tolerance where no noise is known): with a "
+        "precise camera a 3 mm tolerance keeps a sample sliding along the surface an inlier, "
+        "and the probes see only the part's edges",
     )
 
 

@@ -60,7 +60,7 @@ def _problem(model: ModelView, observation: Observation, cfg: RegistrationConfig
                                    or (cfg.rays.enabled and viewpoint is not None)):
         surface = MeshSurface.of(model.mesh)
     return Problem(P, N, observation.points, viewpoint, surface, observation.ray_points,
-                   model.resample, cfg, observation.inflation)
+                   model.resample, cfg, observation.inflation, observation.sensor)
 
 
 def _nothing(pb: Problem) -> RegistrationResult:

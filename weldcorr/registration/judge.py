@@ -15,9 +15,14 @@ import numpy as np
 from weldcorr.neighbours import NearestIndex
 from weldcorr.registration.geometry import transform
 from weldcorr.registration.native import LocalFit
-from weldcorr.registration.peak import fitness_peak
+from weldcorr.registration.peak import probe_fit, probe_tolerance_m
 from weldcorr.registration.polish import Polished, Problem
-from weldcorr.registration.quality import constraint_of_fit, fitness_rmse, inlier_share
+from weldcorr.registration.quality import (
+    constraint_of_fit,
+    fitness_rmse,
+    inlier_mask,
+    inlier_share,
+)
 from weldcorr.registration.result import Constraint, FitnessPeak, RegistrationResult
 from weldcorr.registration.uncertainty import Uncertainty
 from weldcorr.registration.visibility import hidden_mask
@@ -67,17 +72,18 @@ def _probed(moved, tree: NearestIndex, pb: Problem) -> np.ndarray:
 def _peak(T, P, seen_inliers, tree: NearestIndex, constraint: Constraint,
           pb: Problem) -> FitnessPeak:
     """The fitness peak of the fit T over the counted samples ``P`` the probes may count."""
-    tol = pb.cfg.quality.fitness_tolerance_m
+    tol = probe_tolerance_m(pb.cfg.peak, pb.cfg.quality.fitness_tolerance_m, pb.sensor)
+    if tol != pb.cfg.quality.fitness_tolerance_m:
+        seen_inliers = inlier_mask(P, tree, T, tol)
     moved = transform(T, P)
     keep = _probed(moved, tree, pb)
     probed = P[keep]
 
-    def fitness_at(T_probe: np.ndarray) -> float:  # the probed samples' inlier share at a pose
-        return inlier_share(probed, tree, T_probe, tol)
+    def inliers_at(T_probe: np.ndarray) -> np.ndarray:  # the probed samples' inliers at a pose
+        return inlier_mask(probed, tree, T_probe, tol)
 
-    at_fit = float(np.mean(seen_inliers[keep])) if len(probed) else 0.0  # == fitness_at(T)
-    peak = fitness_peak(fitness_at, T, at_fit, constraint, moved, pb.cfg.peak.steps_m,
-                        pb.cfg.peak.directions)
+    peak = probe_fit(inliers_at, T, seen_inliers[keep], constraint, moved,
+                     pb.cfg.peak.steps_m, pb.cfg.peak.directions)
     return dataclasses.replace(peak, hidden=int(np.count_nonzero(~keep)))
 
 

@@ -23,6 +23,7 @@ from weldcorr.registration.visibility import visible_mask
 
 if TYPE_CHECKING:
     from weldcorr.observation import RayPoints
+    from weldcorr.sensor import SensorModel
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +43,7 @@ class Problem:
     resample: Resample | None
     cfg: RegistrationConfig
     inflation: float = 1.0  # the sensor model's: the covariance is multiplied by it
+    sensor: SensorModel | None = None  # the capture's noise (the fitness-peak probes read it)
 
     @property
     def rays_due(self) -> bool:

@@ -31,6 +31,16 @@ def fitness_rmse(
     return float(fitness), rmse, inl, idx
 
 
+def inlier_mask(model_pts: np.ndarray, tree: NearestIndex, T: np.ndarray,
+                tolerance_m: float) -> np.ndarray:
+    """Which moved model points have a scene point within ``tolerance_m`` (K,) bool: the
+    inliers ``inlier_share`` counts, for probes that count what changes."""
+    if not len(model_pts):
+        return np.zeros(0, dtype=bool)
+    d, _ = tree.query(transform(T, model_pts), distance_upper_bound=tolerance_m)
+    return np.isfinite(d)
+
+
 def inlier_share(model_pts: np.ndarray, tree: NearestIndex, T: np.ndarray,
                  tolerance_m: float) -> float:
     """The fitness of ``fitness_rmse`` alone (share of moved model points with a scene point
@@ -96,4 +106,5 @@ def name_direction(v: np.ndarray) -> str:
     return f"{word} ({u[0]:+.2f}, {u[1]:+.2f}, {u[2]:+.2f})"
 
 
-__all__ = ["fitness_rmse", "inlier_share", "constraint_of_fit", "name_direction", "DIRECTIONS"]
+__all__ = ["fitness_rmse", "inlier_mask", "inlier_share", "constraint_of_fit", "name_direction",
+           "DIRECTIONS"]

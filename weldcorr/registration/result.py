@@ -59,6 +59,31 @@ class Constraint:
 
 
 @dataclass(frozen=True)
+class Probe:
+    """One probe of a fit (``weldcorr/registration/peak.py``): its signed step (metres RMS),
+    the direction's name, and how many probed samples stopped being inliers (``lost``) and
+    became inliers (``gained``) there."""
+
+    step_m: float
+    direction: str
+    lost: int
+    gained: int
+
+    @property
+    def drop(self) -> int:
+        """Net inliers the probe lost (negative: it gained)."""
+        return self.lost - self.gained
+
+    @property
+    def significance(self) -> float:
+        """The drop in units of its own noise: a count difference of samples whose inlier
+        status changed, each as likely either way where the fit is not held, has a standard
+        deviation of sqrt(lost + gained); 0 where nothing changed."""
+        flips = self.lost + self.gained
+        return self.drop / flips**0.5 if flips else 0.0
+
+
+@dataclass(frozen=True)
 class FitnessPeak:
     """The largest fitness gain of the probes (negative: the fit is a peak of fitness).
 
@@ -75,6 +100,12 @@ class FitnessPeak:
     direction: str
     checked: bool = True
     hidden: int = 0
+    probed: int = 0  # samples the probes counted (0: only the shares are known)
+    probes: tuple[Probe, ...] = ()  # each probe's counts, where they are known
+
+    def least_significant(self) -> Probe | None:
+        """The probe whose drop is least significant (None without counts)."""
+        return min(self.probes, key=lambda p: (p.significance, p.drop), default=None)
 
     @classmethod
     def unknown(cls) -> FitnessPeak:
@@ -92,8 +123,10 @@ class FitnessPeak:
             return float(x) if np.isfinite(x) else None
 
         step = num(self.step_m)
+        least = self.least_significant()
         return {"gain": num(self.gain), "step_mm": None if step is None else step * 1e3,
-                "direction": self.direction, "hidden": self.hidden}
+                "direction": self.direction, "hidden": self.hidden, "probed": self.probed,
+                "significance": None if least is None else least.significance}
 
 
 @dataclass(frozen=True)

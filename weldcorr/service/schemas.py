@@ -90,6 +90,10 @@ class ReasonOut(BaseModel):
     figures: dict[str, float | None] = Field(
         default_factory=dict, description="the figures behind it (value, limit; units in the "
         "names), null where not finite")
+    advice: list[str] = Field(
+        default_factory=list, description="what would help, for programs: more_frames, "
+        "nearer_camera, other_angle, check_part, check_calibration (docs/pipeline.md#advice)")
+    help: str = Field(default="", description="what would help, for people")
 
 
 class RetryRoundOut(BaseModel):

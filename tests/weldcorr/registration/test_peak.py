@@ -14,8 +14,13 @@ from weldcorr.neighbours import NearestIndex
 from weldcorr.observation import Observation
 from weldcorr.registration import align
 from weldcorr.registration.geometry import translation
-from weldcorr.registration.peak import fitness_peak, moved_along, rms_motion
-from weldcorr.registration.quality import constraint_of_fit, fitness_rmse, inlier_share
+from weldcorr.registration.peak import fitness_peak, moved_along, probe_fit, rms_motion
+from weldcorr.registration.quality import (
+    constraint_of_fit,
+    fitness_rmse,
+    inlier_mask,
+    inlier_share,
+)
 from weldcorr.registration.result import Constraint, FitnessPeak
 
 TOL = 0.003  # the default fitness tolerance
@@ -97,7 +102,8 @@ def test_unknown_when_the_fit_is_not_finite(bar):
     assert peak.checked and np.isnan(peak.gain)
     assert np.isnan(fitness_peak(lambda T: 0.9, np.eye(4), 0.9, Constraint.unknown(), P,
                                  (0.004,), 2).gain)
-    assert peak.as_json() == {"gain": None, "step_mm": None, "direction": "unknown", "hidden": 0}
+    assert peak.as_json() == {"gain": None, "step_mm": None, "direction": "unknown", "hidden": 0,
+                              "probed": 0, "significance": None}
 
 
 def test_steps_must_be_positive():
@@ -110,3 +116,25 @@ def test_probe_fitness_is_the_reported_fitness(bar):
     for dx in (0.0, 0.002, 0.006):
         T = translation(np.array([dx, 0.001, 0.0]))
         assert inlier_share(P, tree, T, TOL) == fitness_rmse(P, N, tree, T, TOL)[0]
+
+
+def test_probe_fit_counts_the_samples_each_probe_changes(bar):
+    """The counts the gates judge the drop by: at the true pose every probe loses samples and
+    gains few; along the bar's length (held only by its small end faces) a probe loses far
+    fewer than across it, and the counts give the same gain as the shares."""
+    P, N, tree = bar
+    T = np.eye(4)
+    _, _, inliers, _ = fitness_rmse(P, N, tree, T, TOL)
+    c = constraint_of_fit(P, N, T, inliers, 0.001)
+    moved = P @ T[:3, :3].T + T[:3, 3]
+    peak = probe_fit(lambda T2: inlier_mask(P, tree, T2, TOL), T, inliers, c, moved,
+                     (0.004, 0.008), 6)
+    shares = fitness_peak(lambda T2: inlier_share(P, tree, T2, TOL), T, float(np.mean(inliers)),
+                          c, moved, (0.004, 0.008), 6)
+    assert peak.probed == len(P) and len(peak.probes) == 6 * 2 * 2
+    assert peak.gain == pytest.approx(shares.gain)
+    assert all(p.lost > 0 and p.drop > 0 for p in peak.probes), peak.probes
+    least = peak.least_significant()
+    assert least.significance == min(p.significance for p in peak.probes)
+    assert least.direction == "translation along x"  # the bar's length: its weakest direction
+    assert peak.as_json()["significance"] == pytest.approx(least.significance)
