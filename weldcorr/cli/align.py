@@ -105,7 +105,7 @@ def _scene_inputs(
 
 def _model_path(text: str) -> Path:
     """``--model``: a file, or ``sample:NAME`` (the cell configuration's spelling)."""
-    from cad.parts import SAMPLE_PARTS, sample_part_path
+    from cad.parts import ALL_PARTS, sample_part_path
 
     if text.startswith(SAMPLE_PREFIX):
         try:
@@ -113,9 +113,14 @@ def _model_path(text: str) -> Path:
         except ValueError as exc:
             raise InputError(f"--model {text}: {exc}") from None
     path = Path(text)
-    if not path.exists() and text in SAMPLE_PARTS:
+    if path.exists():
+        return path
+    if text in ALL_PARTS:
         raise InputError(f"--model {text}: no such file; the sample part is --model "
                          f"{SAMPLE_PREFIX}{text}")
+    if not path.suffix and len(path.parts) == 1:  # a bare name, neither a file nor a part
+        known = ", ".join(SAMPLE_PREFIX + n for n in ALL_PARTS)
+        raise InputError(f"--model {text}: no such file, and not a sample part ({known})")
     return path
 
 

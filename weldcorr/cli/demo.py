@@ -26,7 +26,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "demo", help="run capture, align and send against a fake controller (no hardware)",
         description="Start a fake controller and the service with the synthetic camera on "
         "127.0.0.1, run one full cycle through the HTTP API and print what the robot got.")
-    p.add_argument("--part", default=None, help="sample part (bracket, tframe, pipe)")
+    p.add_argument("--part", default=None,
+                   help="sample part (bracket, tframe, pipe, flange, tunnel; default bracket)")
     p.add_argument("--port", type=int, default=0, help="service port (default: any free)")
     p.add_argument("--controller-port", type=int, default=0, help="fake controller port")
     p.add_argument("--data-dir", type=Path, help="where the service keeps its record "
@@ -65,6 +66,16 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGTERM, previous)
 
 
+def _demo_parts(part: str) -> dict[str, dict[str, str]]:
+    """The cell's parts: the default sample parts and ``part`` (any shipped sample part)."""
+    from cad.parts import ALL_PARTS, SAMPLE_PARTS
+    from weldcorr.config.cell import SAMPLE_PREFIX
+
+    if part not in ALL_PARTS:
+        raise InputError(f"--part {part!r}: unknown sample part (known: {', '.join(ALL_PARTS)})")
+    return {n: {"model": SAMPLE_PREFIX + n} for n in dict.fromkeys([*SAMPLE_PARTS, part])}
+
+
 def _run(args: argparse.Namespace) -> int:
     import httpx
 
@@ -76,6 +87,7 @@ def _run(args: argparse.Namespace) -> int:
 
     check_port("--port", args.port)
     check_port("--controller-port", args.controller_port)
+    parts = _demo_parts(args.part) if args.part else {}
     if not args.preview.resolve().parent.is_dir():  # known before the cycle, not after it
         raise InputError(f"--preview {args.preview}: folder {args.preview.resolve().parent} "
                          "does not exist")
@@ -94,7 +106,7 @@ def _run(args: argparse.Namespace) -> int:
             controller={"host": "127.0.0.1", "port": fake.port,
                         "variables": {"mode": args.mode}},
             api={"tokens": [{"name": "demo-operator", "token": token, "role": "operator"}]},
-            **({"default_part": args.part} if args.part else {}))
+            **({"default_part": args.part, "parts": parts} if args.part else {}))
         # Built before uvicorn, as `weldcorr serve` does: a data folder in use is one line, exit 2.
         runtime = CellRuntime(cfg)
         app = create_app(cfg, runtime=runtime)

@@ -99,11 +99,31 @@ def test_forgotten_calibration_is_bad_input(scene, capsys):
     assert "need --calibration" in err and "Traceback" not in err
 
 
-def test_sample_model_names_and_the_bare_name_hint(capsys):
-    code, _, err = _align(capsys, ["--model", "bracket", "--scene", "nothing.npy"])
-    assert code == 2 and "--model sample:bracket" in err
-    code, _, err = _align(capsys, ["--model", "sample:wheel", "--scene", "nothing.npy"])
-    assert code == 2 and "unknown sample part 'wheel'" in err
+@pytest.mark.parametrize("name", ["bracket", "flange", "tunnel"])
+def test_sample_model_names_and_the_bare_name_hint(capsys, name):
+    code, _, err = _align(capsys, ["--model", name, "--scene", "nothing.npy"])
+    assert code == 2 and f"--model sample:{name}" in err
+
+
+@pytest.mark.parametrize("model", ["sample:wheel", "wheel"])
+def test_an_unknown_sample_name_lists_the_known_ones(capsys, model):
+    from cad.parts import ALL_PARTS
+
+    code, _, err = _align(capsys, ["--model", model, "--scene", "nothing.npy"])
+    assert code == 2 and "wheel" in err and "Traceback" not in err
+    assert all(name in err for name in ALL_PARTS)
+
+
+def test_a_benchmark_part_is_a_sample_model(tmp_path, capsys):
+    """``--model sample:tunnel`` (a camera-benchmark part) aligns like the cell's sample parts."""
+    from cad.parts import sample_part_path
+    from cad.scene import displacement, write_scene
+
+    C = displacement(0.01, -0.005, 0.0, math.radians(3.0), (0.8, 0.0, 0.0))
+    scene = write_scene(tmp_path / "tunnel", part="tunnel", C=C, n_frames=2, seed=4)
+    code, data, err = _align(capsys, ["--model", "sample:tunnel", "--scene", str(scene)])
+    assert code in (0, 3), err
+    assert data["inputs"]["model"] == str(sample_part_path("tunnel"))
 
 
 def test_rosbag_topic_sample_model_rounded_calibration_and_aligned_out(scene, tmp_path,
