@@ -100,6 +100,9 @@ def _scene_inputs(
                                  ) from None
     if model is None:
         raise InputError("--model is required (or a scene folder whose scene.json names one)")
+    if args.topic is not None and not any(is_rosbag(f) for f in frames):
+        raise InputError(f"--topic {args.topic}: applies to rosbag2 scenes (.mcap, .db3 or the "
+                         "bag's folder) only, and no --scene is one; leave --topic out")
     return frames, calibration, model, units
 
 

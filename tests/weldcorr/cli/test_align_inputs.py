@@ -114,6 +114,16 @@ def test_an_unknown_sample_name_lists_the_known_ones(capsys, model):
     assert all(name in err for name in ALL_PARTS)
 
 
+@pytest.mark.parametrize("folder", [False, True])
+def test_topic_without_a_rosbag_is_bad_input(scene, capsys, folder):
+    frames = [str(scene)] if folder else [str(scene / "frame_000.npy"), "--calibration",
+                                          str(scene / "calibration.json")]
+    code, data, err = _align(capsys, ["--model", "sample:bracket", "--scene", *frames,
+                                      "--topic", "/cam/depth/points"])
+    assert code == 2 and data is None and "Traceback" not in err
+    assert "--topic /cam/depth/points" in err and "rosbag2" in err
+
+
 def test_a_benchmark_part_is_a_sample_model(tmp_path, capsys):
     """``--model sample:tunnel`` (a camera-benchmark part) aligns like the cell's sample parts."""
     from cad.parts import sample_part_path
