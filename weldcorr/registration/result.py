@@ -118,7 +118,9 @@ class FitnessPeak:
         return cls(float("nan"), float("nan"), "not checked", checked=False)
 
     def as_json(self) -> dict:
-        """``{"gain", "step_mm", "direction", "hidden"}`` with non-finite figures as None."""
+        """``{"gain", "step_mm", "direction", "hidden", "probed", "significance"}`` with
+        non-finite figures as None; ``significance``: the least significant probe's drop in
+        standard deviations of its count (None without counts)."""
         def num(x: float) -> float | None:
             return float(x) if np.isfinite(x) else None
 
