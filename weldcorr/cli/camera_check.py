@@ -101,14 +101,21 @@ def plate_mask(frames: list[np.ndarray]) -> tuple[np.ndarray, float, float]:
             limit / 4.0)
 
 
+#: Said (printed and in the written section) where the static share cannot be measured.
+NO_STATIC_SHARE = ("static share not measured from one frame, so not written (the config's "
+                   "prior applies; capture several frames to measure it)")
+
+
 def sensor_toml(model, frames: int, ranges: tuple[float, float]) -> str:
-    """The ``[sensor]`` section for a pipeline config, with where it was measured."""
+    """The ``[sensor]`` section for a pipeline config, with where it was measured. Without a
+    measured static share (one frame) the key is left out, with a comment saying why."""
+    static = (f"static_share = {model.static_share:.3f}\n" if model.static_share is not None
+              else f"# {NO_STATIC_SHARE}\n")
     return (f"# weldcorr camera-check: {frames} frame(s) of a flat plate at "
             f"{ranges[0]:.2f}-{ranges[1]:.2f} m\n"
             "[sensor]\n"
             f"correlation_px = {model.correlation_px:.2f}\n"
-            f"noise_mm = {model.noise_m * 1e3:.4f}\n"
-            f"static_share = {0.0 if model.static_share is None else model.static_share:.3f}\n")
+            f"noise_mm = {model.noise_m * 1e3:.4f}\n" + static)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -155,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
                      f"share {model.static_share:.2f} (the same in every frame: more frames "
                      "do not average it)")
     else:
-        lines.append("one frame: no spread over frames or static share (capture several)")
+        lines.append(f"one frame: no per-pixel spread over frames; {NO_STATIC_SHARE}")
     indep = " (independent pixels)" if model.inflation == 1.0 else ""
     lines.append(f"correlation length: {model.correlation_px:.2f} px (1/e){indep}; "
                  f"information inflation {model.inflation:.1f}")

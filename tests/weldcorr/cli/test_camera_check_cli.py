@@ -62,3 +62,30 @@ def test_an_existing_out_file_is_kept_without_force(tmp_path, capsys):
     assert main(argv) == 2
     assert "pass --force" in capsys.readouterr().err
     assert config.read_text() == "[gates]\nmax_translation_mm = 40\n"
+
+
+def test_one_frame_writes_no_static_share_and_says_so(tmp_path, capsys):
+    import tomllib
+
+    T = default_camera_pose((0.8, 0.0, 0.0), 0.6, 5.0, 0.0)
+    folder = write_scene(tmp_path / "one", missing_part=True, distractors=0, n_frames=1, seed=4,
+                         camera="kinect_v2", T_base_camera=T)
+    out = tmp_path / "sensor.toml"
+    assert main(["camera-check", "--scene", str(folder), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "static share not measured from one frame, so not written" in printed
+    sensor = tomllib.loads(out.read_text())["sensor"]
+    assert "static_share" not in sensor and sensor["noise_mm"] > 0.1
+    assert "static share not measured" in out.read_text()  # the file says why, too
+    assert load_pipeline_config(out).sensor.static_share == 0.0  # the config's prior
+
+
+def test_several_frames_write_the_measured_static_share(tmp_path, capsys):
+    import tomllib
+
+    folder = _plate(tmp_path, "kinect_v2", 0.6)
+    out = tmp_path / "sensor.toml"
+    assert main(["camera-check", "--scene", str(folder), "--out", str(out)]) == 0
+    assert "not measured" not in capsys.readouterr().out
+    share = tomllib.loads(out.read_text())["sensor"]["static_share"]
+    assert 0.0 <= share < 0.5  # time of flight: fresh noise in every frame
