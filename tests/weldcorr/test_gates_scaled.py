@@ -189,3 +189,24 @@ def test_every_refusal_carries_advice_in_json_and_text():
     assert advise(old).advice == (Advice.CHECK_PART,)  # before registration: check the part
     with pytest.raises(ValueError):
         Reason(ReasonCode.FITNESS, "x", advice=("buy_a_new_camera",))
+
+
+def test_probe_tolerance_follows_the_point_noise():
+    from weldcorr.config.registration import PeakConfig
+    from weldcorr.gate_limits import point_noise_mm
+    from weldcorr.registration.peak import probe_tolerance_m
+
+    auto = PeakConfig()
+    assert auto.tolerance_m == "auto"
+    assert probe_tolerance_m(auto, 0.003, None) == 0.003  # no noise known: the fitness one
+    assert probe_tolerance_m(auto, 0.003, KINECT) == 0.003  # 6 x 0.60 mm, capped
+    assert probe_tolerance_m(auto, 0.003, ZIVID) == pytest.approx(0.0015)  # the floor
+    mid = _sensor(0.5, frames=1, static=None)
+    assert point_noise_mm(mid) == pytest.approx(0.5)
+    assert probe_tolerance_m(auto, 0.003, mid) == pytest.approx(0.003)
+    assert probe_tolerance_m(auto, 0.003, _sensor(0.3, frames=1)) == pytest.approx(0.0018)
+    # correlation does not widen a point's distance from the surface; the frames average it
+    assert point_noise_mm(STEREO) == pytest.approx(3.0 * math.sqrt(0.45 + 0.55 / 5))
+    assert probe_tolerance_m(PeakConfig(tolerance_m=0.002), 0.003, ZIVID) == 0.002
+    with pytest.raises(ValueError):
+        PeakConfig(tolerance_m=0.0)
