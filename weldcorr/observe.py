@@ -9,6 +9,7 @@ and the scene filters: voxel grid, outliers, MLS, clusters. Every stage is timed
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -116,8 +117,9 @@ class _Combined:
 def _wants_rays(frames: Sequence[np.ndarray], T_bc, region: PartRegion,
                 cfg: PipelineConfig) -> bool:
     """Whether the ray refinement fits the mean of the frames on each pixel's ray: organized
-    frames with a calibration and a mesh (more information than the median)."""
-    return (cfg.frames.measured == "mean" and T_bc is not None and len(frames) > 1
+    frames with a calibration and a mesh (more information than the median; one frame too:
+    a voxel's mean lies off a curved face or a crease, by more than a precise camera's noise)."""
+    return (cfg.frames.measured == "mean" and T_bc is not None and len(frames) >= 1
             and cfg.registration.rays.enabled and region.has_mesh
             and all(fr.is_organized(np.asarray(f)) for f in frames))
 
@@ -224,15 +226,40 @@ def _support_plane(pts: np.ndarray, region: PartRegion, cfg: PipelineConfig) -> 
         part_point=(region.lo + region.hi) / 2)
 
 
+def _pixel_stride(parts: list[tuple[np.ndarray, np.ndarray]], width: int,
+                  crop: ImageCrop | None, budget: int) -> tuple[list, int]:
+    """The pixels of ``parts`` ((frame, flat pixel indices of a ``width``-wide image or crop)
+    each) on every k-th row and column of the whole image, the smallest k that leaves at most
+    ``budget`` (0: no budget, k = 1), and k."""
+    n = sum(len(px) for _, px in parts)
+    if budget <= 0 or n <= budget:
+        return parts, 1
+    r0, c0 = (0, 0) if crop is None else (crop.r0, crop.c0)
+    rc = [np.divmod(np.asarray(px, dtype=np.intp), width) for _, px in parts]
+    k = max(2, math.ceil(math.sqrt(n / budget)))
+    while True:
+        keep = [((r + r0) % k == 0) & ((cc + c0) % k == 0) for r, cc in rc]
+        if sum(int(m.sum()) for m in keep) <= budget:
+            break
+        k += 1
+    log.info("ray points: %d over the budget of %d, every %d-th pixel of every %d-th row "
+             "kept", n, budget, k, k)
+    return [(f, px[m]) for (f, px), m in zip(parts, keep, strict=True)], k
+
+
 def _ray_points(frames, c: _Combined, pixels, box, plane, T_bc, intrinsics,
-                cfg: PipelineConfig, crop: ImageCrop | None = None) -> RayPoints:
+                cfg: PipelineConfig, crop: ImageCrop | None = None) -> tuple[RayPoints, int]:
     """The mean of the frames consistent with each pixel's median (and how many frames each
-    averages), the pixels' 4-neighbours and their rays, base frame."""
+    averages), the pixels' 4-neighbours and their rays, base frame; within the point budget,
+    on every k-th pixel of every k-th row (and k)."""
     parts = [(c.median, pixels)]
     if c.sparse is not None:  # in the ROI and off the table, like the others
         extra_pts, extra = _in_base(c.sparse, box, T_bc, c.few)
         extra = extra[plane_mask(extra_pts, plane, cfg.filters.plane.distance_m)]
         parts.append((c.sparse, extra))
+    parts, stride = _pixel_stride(parts, np.shape(frames[0])[1], crop,
+                                  cfg.filters.budget.ray_points)
+    n_dense = len(parts[0][1])
     means = [fr.consistent_mean(frames, f, cfg.frames.consistency_m, px, return_counts=True)
              for f, px in parts]
     measured = transform_points(T_bc, np.concatenate([m for m, _ in means]))
@@ -248,17 +275,43 @@ def _ray_points(frames, c: _Combined, pixels, box, plane, T_bc, intrinsics,
         nd = fr.neighbour_rays(np.shape(frames[0])[:2], ray_pixels, K.fx, K.fy, cx, cy)
         neighbour_dirs = nd @ T_bc[:3, :3].T
     log.debug("ray refinement: %d measured points, %d with fewer returns than the median "
-              "needs", len(measured), len(measured) - len(pixels))
-    return RayPoints(measured, returns, neighbours, neighbour_dirs)
+              "needs", len(measured), len(measured) - n_dense)
+    return RayPoints(measured, returns, neighbours, neighbour_dirs), stride
+
+
+def _within_budget(raw: np.ndarray, pts: np.ndarray, voxel_m: float, budget: int
+                   ) -> tuple[np.ndarray, float]:
+    """``pts`` (the voxel grid of ``raw`` at ``voxel_m``; 0: none) when it holds at most
+    ``budget`` points (0: no budget), else the voxel grid of ``raw`` coarse enough to: (points,
+    the grid's voxel, metres)."""
+    if budget <= 0 or len(pts) <= budget:
+        return pts, voxel_m
+    n, size = len(pts), voxel_m if voxel_m > 0 else 1e-3
+    for _ in range(8):  # a surface's voxel count falls with the voxel's area
+        size *= max(math.sqrt(n / budget), 1.0) * 1.02
+        pts = voxel_downsample(raw, size)
+        n = len(pts)
+        if n <= budget:
+            break
+    log.info("scene: %d points over the budget of %d; voxel grid of %.2f mm, %d points",
+             len(raw), budget, size * 1e3, n)
+    return pts, size
 
 
 def _filtered(pts: np.ndarray, region: PartRegion, cfg: PipelineConfig,
-              timer: StageTimer) -> tuple[np.ndarray, np.ndarray]:
-    """The scene filters after the plane: (filtered points, the points before MLS)."""
+              timer: StageTimer) -> tuple[np.ndarray, np.ndarray, float]:
+    """The scene filters after the plane: (filtered points, the points before MLS, the voxel
+    of the grid they were put on: metres, 0 for none)."""
     flt = cfg.filters
+    voxel_m = 0.0
+    raw = pts
     if flt.voxel.enabled:
         with timer.stage("voxel"):
             pts = voxel_downsample(pts, flt.voxel.size_m)
+        voxel_m = flt.voxel.size_m
+    if flt.budget.scene_points and len(pts) > flt.budget.scene_points:
+        with timer.stage("budget"):
+            pts, voxel_m = _within_budget(raw, pts, voxel_m, flt.budget.scene_points)
     if flt.outliers.enabled:
         with timer.stage("outliers"):
             pts = remove_statistical_outliers(pts, flt.outliers.nb_neighbors,
@@ -274,7 +327,7 @@ def _filtered(pts: np.ndarray, region: PartRegion, cfg: PipelineConfig,
             pts = keep_touching_clusters(pts, region.lo - c.touch_margin_m,
                                          region.hi + c.touch_margin_m, c.eps_m, c.min_points,
                                          c.min_cluster_points)
-    return pts, unsmoothed
+    return pts, unsmoothed, voxel_m
 
 
 def _sensor(frames, median: np.ndarray, pixels: np.ndarray,
@@ -355,14 +408,16 @@ def observe(frames: Sequence[np.ndarray], T_base_camera: np.ndarray | None, regi
             plane = _support_plane(pts, region, cfg)
             above = plane_mask(pts, plane, flt.plane.distance_m)
             pts, pixels = pts[above], pixels[above]
-    rays = None
+    rays, stride = None, 1
     if rays_wanted:
         with timer.stage("mean"):
-            rays = _ray_points(frames, c, pixels, box, plane, T_bc, intrinsics, cfg, crop)
-    pts, unsmoothed = _filtered(pts, region, cfg, timer)
-    if sensor is not None and rays is None and flt.voxel.enabled and T_bc is not None:
-        sensor = sensor.for_spacing(_voxel_spacing_px(unsmoothed, T_bc, intrinsics,
-                                                      flt.voxel.size_m))
+            rays, stride = _ray_points(frames, c, pixels, box, plane, T_bc, intrinsics, cfg,
+                                       crop)
+    pts, unsmoothed, voxel_m = _filtered(pts, region, cfg, timer)
+    if sensor is not None and rays is not None and stride > 1:  # the rays k pixels apart
+        sensor = sensor.for_spacing(stride)
+    if sensor is not None and rays is None and voxel_m > 0 and T_bc is not None:
+        sensor = sensor.for_voxels(_voxel_spacing_px(unsmoothed, T_bc, intrinsics, voxel_m))
     log.info("scene: %d pixels/points in, %d after filtering", n_input, len(pts))
     return Observation(pts, viewpoint=None if T_bc is None else T_bc[:3, 3],
                        up=_up(plane, flt.plane.normal),

@@ -121,7 +121,10 @@ def test_observe_measures_the_capture(tmp_path, preset: str, correlated: bool) -
     assert obs.sensor is not None and obs.sensor.source == "measured"
     assert obs.sensor.frames == 3
     if correlated:
-        assert obs.sensor.correlation_px > 2.0 and obs.inflation > 10
+        # per pixel (the point budget may space the fitted points out: less per point)
+        assert obs.sensor.correlation_px > 2.0 and obs.sensor.for_spacing(1.0).inflation > 10
+        assert obs.inflation == pytest.approx(obs.sensor.for_spacing(
+            obs.sensor.spacing_px).inflation)
     else:
         assert obs.sensor.correlation_px <= 1.0 and obs.inflation == 1.0
     off = PipelineConfig.model_validate({"sensor": {"measure": False}})

@@ -157,6 +157,24 @@ class MlsConfig(BaseModel):
     min_neighbors: int = Field(default=8, ge=3)
 
 
+class BudgetConfig(BaseModel):
+    """Point budgets: how many points the registration gets at most, whatever the camera's
+    pixel count (0: no budget). A Kinect v2 at 0.7 m gives about 10,000-16,000 of each on the
+    sample parts, inside the defaults."""
+
+    model_config = _STRICT
+
+    scene_points: int = Field(
+        default=16000, ge=0, description="scene points after the voxel grid: a larger count "
+        "coarsens the grid until it fits (outliers, MLS and every ICP then run on that many)",
+    )
+    ray_points: int = Field(
+        default=16000, ge=0, description="points the ray refinement fits (organized frames): "
+        "a larger count keeps every k-th pixel of every k-th row, the smallest k that fits "
+        "(the sensor model counts the points k pixels apart)",
+    )
+
+
 class ClustersConfig(BaseModel):
     """Euclidean clustering: keep clusters touching the part's nominal box."""
 
@@ -183,6 +201,7 @@ class FiltersConfig(BaseModel):
     outliers: OutliersConfig = Field(default_factory=OutliersConfig)
     mls: MlsConfig = Field(default_factory=MlsConfig)
     clusters: ClustersConfig = Field(default_factory=ClustersConfig)
+    budget: BudgetConfig = Field(default_factory=BudgetConfig)
     min_scene_points: int = Field(
         default=100, ge=10, description="fewer points after filtering: rejected, no registration"
     )
