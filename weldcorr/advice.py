@@ -4,9 +4,11 @@ figures behind the refusal and the capture's sensor model.
 
 - ``uncertain``: ``more_frames`` where more frames average a real part of the noise (the share
   of it that changes between frames; a one-frame camera whose frames were never compared may);
-  ``nearer_camera`` where the capture's noise is above the Kinect v2's at 0.7 m (the noise of
-  every depth camera grows with the range); ``other_angle`` where neither applies (the pixels
-  are precise, but they do not see what holds the pose) or the rotation alone is uncertain.
+  ``nearer_camera`` where the capture's noise per point is above the Kinect v2's at 0.7 m and
+  either grows at least in proportion to the range over the part's depth (triangulating
+  cameras: as the range squared) or is over twice that reference; ``other_angle`` where
+  neither applies (the pixels are precise, but they do not see what holds the pose) or the
+  rotation alone is uncertain.
 - ``unheld``, ``weakly_constrained``, ``not_a_peak``: ``other_angle``, naming the direction the
   camera does not see held (the faces that hold it, or clamps out of their way); with a noisy
   capture also ``nearer_camera``.
@@ -31,6 +33,9 @@ Code = ReasonCode
 
 #: More frames help where doubling them would leave at most this share of the variance.
 MORE_FRAMES_GAIN = 0.8
+#: A capture this many times noisier per point than the Kinect v2 at 0.7 m is told to bring
+#: the camera nearer whatever its noise does over the part's depth.
+NOISY = 2.0
 
 _CHECK_PART = ("check the part: missing, another part, hidden behind something, moved beyond "
                "the limits or outside the region of interest")
@@ -54,10 +59,23 @@ def _frames_help(sensor: SensorModel | None) -> str | None:
             "same in every frame)")
 
 
+def _grows_with_range(sensor: SensorModel) -> bool:
+    """Whether the capture's own noise grows at least in proportion to the range (from its
+    nearest to its farthest range quartile): then a nearer camera lowers it."""
+    by = sensor.noise_by_range
+    if len(by) < 2 or by[0][0] <= 0 or by[0][1] <= 0:
+        return False
+    (z0, s0), (z1, s1) = by[0], by[-1]
+    return z1 > z0 and s1 / s0 >= z1 / z0
+
+
 def _nearer_help(sensor: SensorModel | None) -> str | None:
-    """Why a nearer camera would help, or None where the capture's noise is already low."""
+    """Why a nearer camera would help, or None where the capture's noise is already low or
+    hardly changes with the range (a time-of-flight camera within its working range)."""
     eff = effective_noise_mm(sensor)
     if sensor is None or eff is None or eff <= REFERENCE_NOISE_MM:
+        return None
+    if eff <= NOISY * REFERENCE_NOISE_MM and not _grows_with_range(sensor):
         return None
     far = ""
     if sensor.noise_by_range:

@@ -155,9 +155,14 @@ def _uncertain(sensor, mm=0.3, deg=0.05) -> Reason:
 
 
 def test_an_uncertain_refusal_says_what_would_help():
-    far = _uncertain(_sensor(1.7, by_range=((1.2, 0.0018),)))
+    far = _uncertain(_sensor(1.7, by_range=((1.0, 0.0012), (1.2, 0.0018))))
     assert far.advice == (Advice.MORE_FRAMES, Advice.NEARER_CAMERA)
     assert "10 frames instead of 5" in far.help and "1.80 mm at 1.20 m" in far.help
+    # a time-of-flight camera whose noise hardly changes over the part's depth: not nearer
+    tof = _uncertain(_sensor(1.45, by_range=((0.7, 0.00140), (0.9, 0.00148))))
+    assert tof.advice == (Advice.MORE_FRAMES,)
+    # far noisier than the reference: nearer, whatever the quartiles say
+    assert Advice.NEARER_CAMERA in _uncertain(STEREO).advice
     assert "what would help: more frames" in far.text
     # noise the same in every frame: more frames would not help, a nearer camera would
     static = _uncertain(_sensor(3.0, static=0.95, inflation=20.0))
