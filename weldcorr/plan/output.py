@@ -71,17 +71,18 @@ def prediction_lines(pred: Prediction) -> list[str]:
         f"plan: {plan.part.name} seen by {plan.preset.name} ({plan.preset.label}), "
         f"{plan.mounting.describe()}, {plan.frames} frame(s), {sensor}, correlation "
         f"{plan.sensor.correlation_px:.2f} px, static share {plan.sensor.static_share:.2f}",
-        f"nominal pose: {n.pixels} pixels on the part, predicted 1 sigma "
-        f"{_fmt(n.sigma_mm, '.3f')} mm / {_fmt(n.sigma_deg, '.4f')} deg"
+        f"nominal pose: {n.pixels} pixels on the part, information inflation "
+        f"{n.inflation:.1f}, predicted 1 sigma "
+        f"{_fmt(n.sigma_mm, '.3g')} mm / {_fmt(n.sigma_deg, '.3g')} deg"
         + ("" if n.in_view else " (NOT wholly in view and range)"),
-        f"weakest direction: {n.weak.name} ({_fmt(n.weak.sigma_mm, '.3f')} mm vertex RMS, "
+        f"weakest direction: {n.weak.name} ({_fmt(n.weak.sigma_mm, '.3g')} mm vertex RMS, "
         "1 sigma)",
         f"over {plan.samples} poses within ±{plan.tolerance.shift_mm:g} mm / "
         f"±{plan.tolerance.yaw_deg:g} deg: {100 * pred.in_view_share:.0f} % wholly in view, "
         f"{100 * pred.accepted_share:.0f} % predicted accepted (1 sigma within "
         f"{lim.max_uncertainty_mm:g} mm and {lim.max_uncertainty_deg:g} deg)",
-        f"predicted 1 sigma: median {_fmt(mm, '.3f')} mm / {_fmt(deg, '.4f')} deg, 90th "
-        f"percentile {_fmt(mm90, '.3f')} mm / {_fmt(deg90, '.4f')} deg",
+        f"predicted 1 sigma: median {_fmt(mm, '.3g')} mm / {_fmt(deg, '.3g')} deg, 90th "
+        f"percentile {_fmt(mm90, '.3g')} mm / {_fmt(deg90, '.3g')} deg",
     ]
     lines += [f"advice: {a}" for a in advice(pred)]
     return lines
@@ -96,8 +97,8 @@ def sweep_lines(rows: list[SweepRow], top: int) -> list[str]:
         deg, deg90 = p.sigma_quantiles("sigma_deg")
         lines.append(f"{i:>4} {r.distance_m:>6.2f} {r.azimuth_deg:>6.0f} {r.tilt_deg:>5.1f} "
                      f"{100 * p.accepted_share:>7.0f}% {100 * p.in_view_share:>6.0f}% "
-                     f"{_fmt(mm, '.3f'):>8}/{_fmt(mm90, '.3f'):<8} "
-                     f"{_fmt(deg, '.4f'):>9}/{_fmt(deg90, '.4f'):<8}  {p.nominal.weak.name}")
+                     f"{_fmt(mm, '.3g'):>8}/{_fmt(mm90, '.3g'):<8} "
+                     f"{_fmt(deg, '.3g'):>9}/{_fmt(deg90, '.3g'):<8}  {p.nominal.weak.name}")
     if len(rows) > top:
         lines.append(f"... {len(rows) - top} more mountings (--top N, or --json for all)")
     return lines

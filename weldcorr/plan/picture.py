@@ -2,7 +2,8 @@
 
 ``information_png``: the camera's view of the part at its nominal pose; each pixel coloured by
 its share of the information about the weakest direction (the motion the pixels hold least),
-grey where a pixel sees the part but says nothing about that motion. Those coloured faces are
+light grey where a pixel sees the part but says (almost) nothing about that motion, white off
+the part. Those coloured faces are
 the ones to keep in view, unshadowed and square to the camera. ``sweep_png``: the predicted
 accepted share over azimuth and tilt, one panel per distance.
 """
@@ -59,9 +60,9 @@ def information_png(prediction: Prediction, info: PixelInformation, path: Path) 
     img = information_image(info, weak.twist, (K.height, K.width))
     on_part = np.isfinite(img)
     fig, ax = plt.subplots(figsize=(7.5, 7.5 * K.height / K.width + 1.2))
-    ax.set_facecolor("black")
+    ax.set_facecolor("white")
     grey = np.where(on_part & (np.nan_to_num(img) < 0.02), 1.0, np.nan)
-    ax.imshow(grey, cmap="gray", vmin=0, vmax=2, interpolation="nearest")
+    ax.imshow(grey, cmap="gray", vmin=0, vmax=1.6, interpolation="nearest")
     shown = np.where(on_part & (np.nan_to_num(img) >= 0.02), img, np.nan)
     im = ax.imshow(shown, cmap="inferno", vmin=0, vmax=1, interpolation="nearest")
     if on_part.any():
