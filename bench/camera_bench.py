@@ -68,8 +68,8 @@ from bench.pose_bench import (
     vertex_errors_mm,
 )
 
-#: The parts of the benchmark: the five sample parts (the pipe is weakly held on purpose).
-PARTS = ("bracket", "tframe", "flange", "tunnel", "pipe")
+#: The parts of the benchmark: the six sample parts (the pipe is weakly held on purpose).
+PARTS = ("bracket", "tframe", "flange", "tunnel", "channel", "pipe")
 #: set name -> (largest x/y shift m, largest yaw deg); "adversarial" scenes must all be refused
 SETS = {"local": (0.05, 15.0), "global": (0.15, 45.0), "adversarial": (0.05, 15.0)}
 #: The adversarial scenes in turn: the part missing, another part in its place, half hidden.

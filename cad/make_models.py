@@ -83,9 +83,21 @@ def tunnel() -> trimesh.Trimesh:
     return trimesh.util.concatenate([shell, *ribs, *feet])
 
 
+def channel() -> trimesh.Trimesh:
+    """Channel: U section 120 x 60 mm (8 mm plate), 300 mm long, lying on its web, a stiffener
+    plate across its inside 95 mm from the open end, and an end plate (130 x 70 mm) closing the
+    other end, standing 5 mm out on each side and 10 mm above the flanges."""
+    profile = np.array([[0, 0], [120, 0], [120, 60], [112, 60], [112, 8], [8, 8], [8, 60],
+                        [0, 60]], dtype=float)  # (y, z): web on the table, flanges up
+    u = _moved(extrude(profile, 300.0), _Z_TO_X)
+    stiffener = box((8.0, 104.0, 44.0), (95.0, 8.0, 8.0))
+    end_plate = box((8.0, 130.0, 70.0), (300.0, -5.0, 0.0))
+    return trimesh.util.concatenate([u, stiffener, end_plate])
+
+
 #: name -> (builder, nominal yaw about z in degrees)
 PARTS = {"bracket": (bracket, 25.0), "tframe": (tframe, -20.0), "pipe": (pipe, 35.0),
-         "flange": (flange, 15.0), "tunnel": (tunnel, -30.0)}
+         "flange": (flange, 15.0), "tunnel": (tunnel, -30.0), "channel": (channel, 55.0)}
 
 
 def nominal(name: str) -> trimesh.Trimesh:

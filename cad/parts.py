@@ -13,7 +13,7 @@ MODELS_DIR = Path(__file__).resolve().parent / "models"
 #: Names of the sample parts a cell knows by default, each a file MODELS_DIR / f"{name}.stl".
 SAMPLE_PARTS: tuple[str, ...] = ("bracket", "tframe", "pipe")
 #: More sample parts for the camera benchmark (bench/camera_bench.py), by name like the others.
-BENCH_PARTS: tuple[str, ...] = ("flange", "tunnel")
+BENCH_PARTS: tuple[str, ...] = ("flange", "tunnel", "channel")
 #: Every shipped sample part.
 ALL_PARTS: tuple[str, ...] = SAMPLE_PARTS + BENCH_PARTS
 
@@ -24,6 +24,7 @@ WEAK_DIRECTIONS: dict[str, tuple[str, ...]] = {
     "pipe": ("translation along the pipe axis", "rotation about the pipe axis"),
     "flange": (),
     "tunnel": (),
+    "channel": (),
 }
 
 

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from cad.parts import ALL_PARTS
 from weldcorr.cli.serve import check_port, say
 from weldcorr.errors import ControllerError, InputError, WeldcorrError
 from weldcorr.reasons import messages
@@ -27,7 +28,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Start a fake controller and the service with the synthetic camera on "
         "127.0.0.1, run one full cycle through the HTTP API and print what the robot got.")
     p.add_argument("--part", default=None,
-                   help="sample part (bracket, tframe, pipe, flange, tunnel; default bracket)")
+                   help=f"sample part ({', '.join(ALL_PARTS)}; default bracket)")
     p.add_argument("--port", type=int, default=0, help="service port (default: any free)")
     p.add_argument("--controller-port", type=int, default=0, help="fake controller port")
     p.add_argument("--data-dir", type=Path, help="where the service keeps its record "

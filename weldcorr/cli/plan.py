@@ -21,6 +21,7 @@ import json
 import sys
 from pathlib import Path
 
+from cad.parts import ALL_PARTS
 from weldcorr.errors import InputError
 
 _CELL_KEYS = {"parts", "camera", "controller", "api", "default_part", "calibration_check",
@@ -35,7 +36,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "part over the fixture's range, the share the gates will accept, and where "
                     "on the part the information comes from; --sweep compares mountings.")
     p.add_argument("--part", required=True, metavar="PART",
-                   help="a sample part (bracket, tframe, pipe, flange, tunnel) or a mesh file "
+                   help=f"a sample part ({', '.join(ALL_PARTS)}) or a mesh file "
                         "(base frame, nominal placement)")
     p.add_argument("--units", default="mm", metavar="UNIT",
                    help="unit of a mesh file (m, mm, cm, in; default mm)")

@@ -11,6 +11,7 @@ import math
 import sys
 from pathlib import Path
 
+from cad.parts import ALL_PARTS
 from weldcorr.errors import InputError
 
 NOISE_CHOICES = ("kinect_v2", "clean")
@@ -24,7 +25,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "placement, with the calibration and the true correction, into a folder.")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--part", metavar="NAME",
-                     help="a sample part (bracket, tframe, pipe, flange, tunnel)")
+                     help=f"a sample part ({', '.join(ALL_PARTS)})")
     src.add_argument("--model", metavar="STL", help="a mesh file, base frame, nominal placement")
     p.add_argument("--model-units", default="mm", metavar="UNIT",
                    help="unit of --model (m, mm, cm, in)")
