@@ -188,11 +188,14 @@ def _align(args: argparse.Namespace):
         sys.stderr.write(f"align: {REDUCED_PATH_NOTE}\n")
     part = PartModel.load(model_file, units=units or config.model.units)
     if T_base_camera is None:
-        _check_near_part(scene.frames, part, config.filters.roi.margin_m)
+        _check_near_part(scene.frames, part, config)
     try:
         result = run_alignment(part, scene.frames, T_base_camera, config, progress=progress)
     finally:
         progress.done()
+    hint = None if result.accepted else _unit_hint(scene.frames, T_base_camera, part, config)
+    if hint is not None:
+        sys.stderr.write(f"align: warning: {hint.message()}\n")
     if preview is not None:
         try:
             preview.write_bytes(result.preview_png())
@@ -205,6 +208,8 @@ def _align(args: argparse.Namespace):
             "file": str(calib_file),
             "repaired": None if calibration.repair is None else calibration.repair.as_dict()},
         "model": str(model_file),
+        "model_units": part.units,
+        "model_units_hint": None if hint is None else hint.as_json(),
         "aligned_out": written,
     }
     return result, len(scene.frames), preview, inputs
@@ -221,18 +226,43 @@ def _output_path(text: str | None, flag: str, suffixes: tuple[str, ...]) -> Path
     return path
 
 
-def _check_near_part(frames, part, margin_m: float) -> None:
-    """Without a calibration the frames are taken as in the base frame: when not one point lies
-    near the part's nominal box, the calibration was forgotten (bad input, not a refusal)."""
+def _base_points(frames, T_base_camera):
+    """Every other point of the frames with a return, base frame (metres)."""
     import numpy as np
 
     from weldcorr.frames import finite_points
 
+    pts = np.concatenate([finite_points(np.asarray(f)[::2] if np.ndim(f) == 3
+                                        else np.asarray(f)) for f in frames])
+    if T_base_camera is None:
+        return pts
+    T = np.asarray(T_base_camera, dtype=np.float64)
+    return pts @ T[:3, :3].T + T[:3, 3]
+
+
+def _unit_hint(frames, T_base_camera, part, config):
+    """``weldcorr.unit_hint``'s verdict on the model's unit against this scene (or None)."""
+    from weldcorr.unit_hint import model_unit_hint
+
+    return model_unit_hint(part.vertices, part.units, _base_points(frames, T_base_camera),
+                           margin_m=config.filters.roi.margin_m,
+                           min_points=config.filters.min_scene_points)
+
+
+def _check_near_part(frames, part, config) -> None:
+    """Without a calibration the frames are taken as in the base frame: when not one point lies
+    near the part's nominal box, the calibration was forgotten (bad input, not a refusal), or
+    the model was read in the wrong unit (said so when the scene tells)."""
+    import numpy as np
+
+    margin_m = config.filters.roi.margin_m
     lo, hi = part.bounds()
-    for f in frames:
-        pts = finite_points(np.asarray(f)[::2] if np.ndim(f) == 3 else np.asarray(f))
-        if np.all((pts >= lo - margin_m) & (pts <= hi + margin_m), axis=1).any():
-            return
+    pts = _base_points(frames, None)
+    if np.all((pts >= lo - margin_m) & (pts <= hi + margin_m), axis=1).any():
+        return
+    hint = _unit_hint(frames, None, part, config)
+    if hint is not None:
+        raise InputError(hint.message())
     raise InputError(f"no scene point lies within {margin_m * 1e3:.0f} mm of the part's nominal "
                      "place with the frames taken as in the robot base frame (no --calibration):"
                      " frames in camera coordinates need --calibration CALIB.json "

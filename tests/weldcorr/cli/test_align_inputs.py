@@ -124,6 +124,41 @@ def test_topic_without_a_rosbag_is_bad_input(scene, capsys, folder):
     assert "--topic /cam/depth/points" in err and "rosbag2" in err
 
 
+def test_a_model_read_in_the_wrong_unit_is_named(scene, capsys):
+    """The bracket's STL (millimetres) read as centimetres: refused, and the unit is named."""
+    args = ["--model", str(scene / "model.stl"), "--model-units", "cm", "--scene", str(scene)]
+    code, data, err = _align(capsys, args)
+    assert code == 3 and not data["accepted"]
+    assert "may be in millimetres, not centimetres" in err and "--model-units" in err
+    hint = data["inputs"]["model_units_hint"]
+    assert (hint["given"], hint["likely"]) == ("cm", "mm")
+    assert hint["points_likely"] > 10 * max(hint["points_given"], 1)
+    assert data["inputs"]["model_units"] == "cm"
+
+
+def test_a_wrong_unit_without_calibration_is_bad_input_naming_the_unit(scene, tmp_path, capsys):
+    """Frames in the base frame, no --calibration, model read in inches: exit 2 naming the unit,
+    not the forgotten calibration."""
+    T = np.array(json.loads((scene / "calibration.json").read_text())["matrix"])
+    f = _frames(scene)[0]
+    base = tmp_path / "base.npy"
+    np.save(base, (f.reshape(-1, 3) @ T[:3, :3].T + T[:3, 3]).reshape(f.shape))
+    code, _, err = _align(capsys, ["--model", str(scene / "model.stl"), "--model-units", "in",
+                                   "--scene", str(base)])
+    assert code == 2 and "may be in millimetres, not inches" in err
+    assert "calibration" not in err
+
+
+def test_a_missing_part_gets_no_unit_hint(tmp_path, capsys):
+    from cad.scene import write_scene
+
+    folder = write_scene(tmp_path / "missing", part="bracket", missing_part=True, n_frames=1,
+                         seed=2)
+    code, data, err = _align(capsys, ["--scene", str(folder)])
+    assert code == 3 and data["inputs"]["model_units_hint"] is None
+    assert "may be in" not in err
+
+
 def test_a_benchmark_part_is_a_sample_model(tmp_path, capsys):
     """``--model sample:tunnel`` (a camera-benchmark part) aligns like the cell's sample parts."""
     from cad.parts import sample_part_path
