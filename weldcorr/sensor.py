@@ -57,6 +57,39 @@ def inflation_factor(correlation_px: float, independent_px: float = 1.0) -> floa
     return max(1.0, patch(correlation_px) - patch(independent_px) + 1.0)
 
 
+def _block_ratio(length: float, block_px: float) -> float:
+    """Along one image axis: the correlation a block mean of ``block_px`` pixels shares with
+    the blocks that tile the line (itself included), over its own variance (1 for
+    independent pixels; the line's sum of the autocorrelation for one-pixel blocks)."""
+    if length <= 0:
+        return 1.0
+    half = block_px / 2
+    k = int(math.ceil(half + 0.5))
+    i = np.arange(-k, k + 1, dtype=float)
+    w = np.clip(np.minimum(i + 0.5, half) - np.maximum(i - 0.5, -half), 0.0, 1.0)
+    m = int(math.ceil(4 * length))
+    d = np.arange(-m, m + 1, dtype=float)
+    line = float(np.exp(-(d**2) / length**2).sum())
+    rho = np.exp(-np.subtract.outer(i, i) ** 2 / length**2)
+    return float(w.sum()) * line / float(w @ rho @ w)
+
+
+def block_inflation(correlation_px: float, block_px: float,
+                    independent_px: float = 1.0) -> float:
+    """The covariance's inflation for points that each average a block of ``block_px`` x
+    ``block_px`` pixels (a voxel grid over the pixels: the fit weighs each by its own
+    residuals' spread, which already holds the correlation inside the block, not that
+    between neighbouring blocks). The same rule as ``inflation_factor``: 1 at or below
+    ``independent_px``, above it the blocks' share of correlation (separable: the square
+    of one axis's) less that of an ``independent_px`` correlation, plus 1. One-pixel blocks
+    give ``inflation_factor``'s value."""
+    if not math.isfinite(correlation_px) or correlation_px <= independent_px:
+        return 1.0
+    block = max(float(block_px), 1.0)
+    return max(1.0, _block_ratio(correlation_px, block) ** 2
+               - _block_ratio(independent_px, block) ** 2 + 1.0)
+
+
 @dataclass(frozen=True)
 class SensorModel:
     """The camera's noise in one capture (see the module docstring). Metres, pixels."""
@@ -93,10 +126,18 @@ class SensorModel:
             (float(z), float(s)) for z, s in self.noise_by_range))
 
     def for_spacing(self, spacing_px: float) -> SensorModel:
-        """The same model for a fit that weighs points ``spacing_px`` pixels apart (>= 1)."""
+        """The same model for a fit that weighs single pixels ``spacing_px`` pixels apart
+        (>= 1: every k-th pixel)."""
         spacing = max(float(spacing_px), 1.0)
         return replace(self, spacing_px=spacing, inflation=inflation_factor(
             self.correlation_px / spacing, self.independent_px))
+
+    def for_voxels(self, spacing_px: float) -> SensorModel:
+        """The same model for a fit that weighs the means of voxels ``spacing_px`` pixels
+        wide (>= 1; ``block_inflation``)."""
+        spacing = max(float(spacing_px), 1.0)
+        return replace(self, spacing_px=spacing, inflation=block_inflation(
+            self.correlation_px, spacing, self.independent_px))
 
     @classmethod
     def prior(cls, cfg: SensorConfig) -> SensorModel | None:

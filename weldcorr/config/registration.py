@@ -259,7 +259,9 @@ class RaysConfig(BaseModel):
         "left out (their weight is near zero anyway)",
     )
     min_sigma_m: float = Field(
-        default=0.0001, gt=0.0, description="floor of the per-incidence noise spread (weights)"
+        default=0.0001, gt=0.0, description="floor of the per-incidence noise spread (weights); "
+        "with a sensor model at most a tenth of its measured noise "
+        "(weldcorr.registration.rays.with_sensor)"
     )
     frame_floor: float = Field(
         default=0.07, ge=0.0, le=1.0,

@@ -16,7 +16,7 @@ from weldcorr.config.registration import LocalConfig, RegistrationConfig
 from weldcorr.model_view import Resample, validated_samples
 from weldcorr.registration.geometry import transform
 from weldcorr.registration.native import LocalFit, register_native
-from weldcorr.registration.rays import information_along_rays, refine_along_rays
+from weldcorr.registration.rays import information_along_rays, refine_along_rays, with_sensor
 from weldcorr.registration.surface import MeshSurface, refine_to_surface
 from weldcorr.registration.uncertainty import Uncertainty, from_information
 from weldcorr.registration.visibility import visible_mask
@@ -130,7 +130,8 @@ def _mesh_steps(pb: Problem):
             surface, pb.Q, T, cfg.surface, cfg.solver, pb.viewpoint), cfg.surface.max_change_m))
     if cfg.rays.enabled and pb.viewpoint is not None:
         steps.append(("ray", lambda T: refine_along_rays(
-            surface, pb.rays, pb.viewpoint, T, cfg.rays, cfg.solver), cfg.rays.max_change_m))
+            surface, pb.rays, pb.viewpoint, T, with_sensor(cfg.rays, pb.sensor), cfg.solver),
+            cfg.rays.max_change_m))
     return steps
 
 
@@ -158,8 +159,8 @@ def polish(fit: LocalFit, pb: Problem) -> Polished:
         return Polished(fit, P, N, Uncertainty.not_checked())
     H = None
     if ray_used:
-        H = information_along_rays(pb.surface, pb.rays, pb.viewpoint, fit.T, pb.cfg.rays,
-                                   pb.cfg.solver)
+        H = information_along_rays(pb.surface, pb.rays, pb.viewpoint, fit.T,
+                                   with_sensor(pb.cfg.rays, pb.sensor), pb.cfg.solver)
     if H is None:
         return Polished(fit, P, N, Uncertainty.unknown())
     return Polished(fit, P, N, from_information(H, pb.surface.centre,

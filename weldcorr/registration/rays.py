@@ -40,6 +40,7 @@ from weldcorr.observation import RayPoints
 from weldcorr.registration import kernels
 from weldcorr.registration.geometry import cross_rows, translation, twist_to_matrix
 from weldcorr.registration.surface import MeshSurface, clamped_step, held_projector, without_weak
+from weldcorr.sensor import SensorModel
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +60,14 @@ MIN_SPARSE_POINTS = 5
 #: default camera's distance, the simulated camera's ratio is 0.045: the floor then lies a
 #: little above its noise, on the safe side (a larger predicted uncertainty).
 GRAZING_GROWTH_K = 0.06
+#: No band's spread below this share of the lowest-incidence band's (with ``MIN_BAND_POINTS``):
+#: a band whose residuals are near zero because the pose error moves its faces along
+#: themselves (clean or very precise data, millimetres off) would otherwise outweigh the
+#: others, and the direction only they hold would look weak and be frozen. Below any camera's
+#: ratio of the noise along the normal at an incidence to that at normal incidence (a ToF
+#: camera's is at least about 0.6 by ``GRAZING_GROWTH_K``'s law; a triangulating camera's
+#: grows), so measured spreads are used as they are.
+MIN_SPREAD_SHARE = 0.25
 #: Tukey scale in units of the band's spread (the usual 95 % efficiency constant).
 TUKEY_SIGMAS = 4.685
 
@@ -74,8 +83,8 @@ def _hits(surface: MeshSurface, origin: np.ndarray, dirs: np.ndarray, T: np.ndar
 
 
 def band_spread(r: np.ndarray, incidence_deg: np.ndarray, floor: float) -> np.ndarray:
-    """Robust spread (1.4826 x median |r|, at least ``floor``) of residuals per incidence band,
-    for each residual.
+    """Robust spread (1.4826 x median |r|, at least ``floor`` and ``MIN_SPREAD_SHARE`` of the
+    lowest-incidence band's) of residuals per incidence band, for each residual.
 
     A band never gets less than the band below it (noise grows with incidence; points that
     look precise would otherwise be trusted too much): it takes the larger of its own spread
@@ -95,6 +104,9 @@ def band_spread(r: np.ndarray, incidence_deg: np.ndarray, floor: float) -> np.nd
         own[b] = max(1.4826 * float(np.median(np.abs(r[band == b]))), floor)
     if np.isnan(own).all():
         own[:] = max(1.4826 * float(np.median(np.abs(r))), floor) if len(r) else floor
+    ref = np.flatnonzero((count >= MIN_BAND_POINTS) & np.isfinite(own))
+    if len(ref):
+        own = np.fmax(own, MIN_SPREAD_SHARE * own[ref[0]])
     sig = own.copy()
     for b in range(len(sig)):
         trusted = count[b] >= MIN_BAND_POINTS and edges[b] <= GROWING_FROM_DEG
@@ -260,6 +272,22 @@ class _Rays:
             if (grow > 1.0).any():
                 M = J.T @ (Jw * grow[:, None])
         return J.T @ Jw, Jw.T @ r, h, w, M
+
+
+#: With a sensor model, the spread floor is at most this share of its measured noise (one
+#: frame, one pixel): the configured floor (0.1 mm) lies above a structured-light camera's
+#: 0.03-0.1 mm and would make its weights and predicted uncertainty pessimistic.
+SENSOR_FLOOR_SHARE = 0.1
+
+
+def with_sensor(cfg: RaysConfig, sensor: SensorModel | None) -> RaysConfig:
+    """``cfg`` for a capture whose sensor model is ``sensor``: the spread floor
+    (``min_sigma_m``) at most ``SENSOR_FLOOR_SHARE`` of its noise (unchanged without one, or
+    where the noise is not measured)."""
+    if sensor is None or not sensor.noise_m > 0:
+        return cfg
+    floor = min(cfg.min_sigma_m, SENSOR_FLOOR_SHARE * sensor.noise_m)
+    return cfg if floor == cfg.min_sigma_m else cfg.model_copy(update={"min_sigma_m": floor})
 
 
 def _ray_points(points: RayPoints | np.ndarray) -> RayPoints:
