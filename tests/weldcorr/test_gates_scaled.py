@@ -71,13 +71,13 @@ def test_without_a_sensor_model_auto_is_the_fixed_limits_of_before():
 def test_rmse_limit_follows_the_measured_noise():
     cfg = GatesConfig()
     assert GateLimits.of(cfg, KINECT).max_rmse_mm == 2.5  # 2 x 1.35 mm, capped
-    assert GateLimits.of(cfg, ZIVID).max_rmse_mm == pytest.approx(0.25)  # the floor
-    assert GateLimits.of(cfg, _sensor(0.5)).max_rmse_mm == pytest.approx(1.0)
-    precise = _result(rmse_m=0.0006)  # 0.6 mm: fine for a Kinect, not for a 0.06 mm camera
+    assert GateLimits.of(cfg, ZIVID).max_rmse_mm == pytest.approx(1.0)  # the floor
+    assert GateLimits.of(cfg, _sensor(0.8)).max_rmse_mm == pytest.approx(1.6)
+    precise = _result(rmse_m=0.0012)  # 1.2 mm: fine for a Kinect, not for a 0.06 mm camera
     assert evaluate(precise, cfg, sensor=KINECT).accepted
     v = evaluate(precise, cfg, sensor=ZIVID)
     assert [r.code for r in v.reasons] == [ReasonCode.RMSE]
-    assert v.reasons[0].figures["limit_mm"] == pytest.approx(0.25)
+    assert v.reasons[0].figures["limit_mm"] == pytest.approx(1.0)
     assert v.reasons[0].figures["noise_mm"] == pytest.approx(0.06)
     assert Advice.CHECK_CALIBRATION in v.reasons[0].advice
 

@@ -38,9 +38,9 @@ class GatesConfig(BaseModel):
         "(correct fits sit at 0.2-0.5 of it over 5 frames, up to 1 with one frame)",
     )
     rmse_floor_mm: float = Field(
-        default=0.25, gt=0.0,
-        description="max_rmse_mm = auto: the limit never falls below this (what the model, "
-        "the voxel grid and the smoothing leave on a precise camera)",
+        default=1.0, gt=0.0,
+        description="max_rmse_mm = auto: the limit never falls below this (the voxel grid, "
+        "the point budget and the smoothing leave up to about 0.25 mm on a precise camera)",
     )
     min_constraint: _NonNegative | Auto = Field(
         default="auto",
