@@ -152,6 +152,8 @@ class _CropPlan:
 #: every this many pixels of the whole image the crop plan combines the frames (the pixels
 #: ``weldcorr.frames.estimate_intrinsics`` reads)
 _SAMPLE_STEP = 7
+#: a crop of more than this share of the image is not worth its plan: the whole image is used
+_WORTH_SHARE = 0.6
 
 
 def _crop_plan(frames, T_bc, box, cfg: PipelineConfig, need: int,
@@ -168,8 +170,14 @@ def _crop_plan(frames, T_bc, box, cfg: PipelineConfig, need: int,
     if len({np.shape(f) for f in frames}) != 1:
         return None
     H, W = np.shape(frames[0])[:2]
-    sample = np.arange(0, H * W, _SAMPLE_STEP)
     e = cfg.filters.edges
+    pad = roi.image_pad_px + (e.dilation + 1 if e.enabled else 0)
+    # where the box lies in the image, with the intrinsics of the first frame alone (cheap)
+    crop = box_crop(*box, T_bc, intrinsics_for(cfg.model.camera, np.asarray(frames[0])),
+                    (H, W), pad)
+    if crop is None or crop.share > _WORTH_SHARE:
+        return None
+    sample = np.arange(0, H * W, _SAMPLE_STEP)
     pairs = ray_angle_pairs((H, W), e.connectivity) if e.enabled else {}
     keys = list(pairs)
     idx = np.concatenate([sample] + [np.concatenate(pairs[k]) for k in keys])
@@ -178,9 +186,8 @@ def _crop_plan(frames, T_bc, box, cfg: PipelineConfig, need: int,
     canvas[sample] = med[:len(sample)]
     intrinsics = intrinsics_for(cfg.model.camera, canvas.reshape(H, W, 3))
     del canvas
-    pad = roi.image_pad_px + (e.dilation + 1 if e.enabled else 0)
-    crop = box_crop(*box, T_bc, intrinsics, (H, W), pad)
-    if crop is None or crop.whole:
+    crop = box_crop(*box, T_bc, intrinsics, (H, W), pad)  # with the frames' intrinsics
+    if crop is None or crop.share > _WORTH_SHARE:
         return None
     pts, inside = _in_base(med[:len(sample)], box, T_bc)
     if len(inside) and not crop.contains(sample[inside]).all():

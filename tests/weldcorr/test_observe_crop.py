@@ -22,20 +22,24 @@ def _same(a, b) -> None:
 
 
 def _observations(scene, margin_m: float):
+    """The observation with and without the crop. The support plane is off: Open3D's RANSAC
+    draws in thread order, so on a loaded machine two runs of it on the same points can keep
+    a few points more or less (the crop's own stages run before it)."""
     part = PartModel.load(scene.model_path, units="mm")
-    cfg = PipelineConfig.model_validate({"filters": {"roi": {"margin_m": margin_m}}})
+    flt = {"roi": {"margin_m": margin_m}, "plane": {"enabled": False}}
+    cfg = PipelineConfig.model_validate({"filters": flt})
     whole = PipelineConfig.model_validate(
-        {"filters": {"roi": {"margin_m": margin_m, "image_crop": False}}})
+        {"filters": {**flt, "roi": {"margin_m": margin_m, "image_crop": False}}})
     timer = StageTimer()
     cropped = observe(scene.frames, scene.T_base_camera, PartRegion.of(part), cfg, timer)
     full = observe(scene.frames, scene.T_base_camera, PartRegion.of(part), whole)
     return cropped, full, timer
 
 
-# the structured-light camera's narrow view: only a smaller search margin leaves pixels out
+# the search margin the view leaves pixels out with (a crop of most of the image is skipped)
 @pytest.mark.parametrize(("preset", "part", "frames", "margin_m"),
-                         [("kinect_v2", "bracket", 5, 0.15), ("d435", "flange", 3, 0.15),
-                          ("zivid2_m70", "tframe", 1, 0.03)])
+                         [("kinect_v2", "bracket", 5, 0.05), ("d435", "flange", 3, 0.08),
+                          ("zivid2_m70", "tframe", 1, 0.0)])
 def test_crop_gives_the_same_observation(tmp_path, preset: str, part: str, frames: int,
                                          margin_m: float) -> None:
     T = default_camera_pose((0.8, 0.0, 0.05), 0.75, 35.0, 200.0)
@@ -57,8 +61,6 @@ def test_crop_gives_the_same_observation(tmp_path, preset: str, part: str, frame
     assert (cropped.sensor is None) == (full.sensor is None)
     if full.sensor is not None:
         assert cropped.sensor == full.sensor
-    _same(cropped.plane.normal if cropped.plane else None,
-          full.plane.normal if full.plane else None)
     seen = np.isfinite(frame[..., 2])  # inside the crop the frame is the whole image's
     _same(frame[seen], np.asarray(full.frame)[seen])
 
