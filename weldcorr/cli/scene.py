@@ -112,6 +112,27 @@ def _check(args: argparse.Namespace) -> None:
         raise InputError(f"--out {out}: folder is not empty (use --force to write into it)")
 
 
+def _range_note(camera: str | None, distance_m: float | None) -> str | None:
+    """What to know about a camera preset placed outside its mounting range (None inside)."""
+    if camera is None:
+        return None
+    from cad.camera import DEFAULT_CAMERA_DISTANCE_M
+    from cad.camera_presets import camera_preset
+
+    preset = camera_preset(camera)
+    if distance_m is None:
+        distance_m = DEFAULT_CAMERA_DISTANCE_M
+    lo, hi = preset.mounting_range_m
+    if lo - 1e-6 <= distance_m <= hi + 1e-6:
+        return None
+    K = preset.intrinsics
+    where = (f"beyond its working range {K.min_range_m:g}-{K.max_range_m:g} m: the part gives "
+             "few or no returns" if not K.min_range_m <= distance_m <= K.max_range_m
+             else "within its working range, but noisier or partly out of view")
+    return (f"--distance {distance_m:g} m is outside {camera}'s mounting range {lo:g}-{hi:g} m "
+            f"({where}; docs/cameras.md)")
+
+
 def run(args: argparse.Namespace) -> int:
     """Write the scene and print its folder and true correction; returns the exit code."""
     _check(args)
@@ -156,6 +177,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(str(exc)) from exc
     except OSError as exc:
         raise InputError(f"--out {args.out}: cannot write ({exc.strerror})") from exc
+    note = _range_note(args.camera, args.distance)
+    if note:
+        sys.stderr.write(f"weldcorr scene: note: {note}\n")
     yaw_deg = math.degrees(math.atan2(C[1, 0], C[0, 0]))
     summary = {"scene": str(out), "part": str(part), "frames": args.frames,
                "true_shift_mm": [round(v * 1e3, 3) for v in (C[:3, 3] - centre + C[:3, :3]

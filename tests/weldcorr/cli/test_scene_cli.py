@@ -162,3 +162,22 @@ def test_camera_preset_frames_default(tmp_path, capsys):
     scene = load_scene(out)
     assert len(scene.frames) == 1  # a structured-light capture is one frame
     assert scene.meta["noise"]["sigma_ref_mm"] == 0.0
+
+
+@pytest.mark.parametrize(("camera", "distance", "said"), [
+    ("zivid2_m70", "3", "beyond its working range 0.3-1.2 m"),
+    ("d415", "1.5", "within its working range"),
+])
+def test_a_preset_outside_its_mounting_range_is_noted(tmp_path, capsys, camera, distance, said):
+    out = tmp_path / "far"
+    assert main(["scene", "--part", "bracket", "--out", str(out), "--frames", "1",
+                 "--camera", camera, "--distance", distance]) == 0
+    err = capsys.readouterr().err
+    assert f"--distance {distance} m is outside {camera}'s mounting range" in err and said in err
+    assert load_scene(out).meta["camera"] == camera  # written all the same
+
+
+def test_a_preset_inside_its_mounting_range_gets_no_note(tmp_path, capsys):
+    assert main(["scene", "--part", "bracket", "--out", str(tmp_path / "s"), "--frames", "1",
+                 "--camera", "d435"]) == 0  # the default distance, 0.7 m
+    assert "note" not in capsys.readouterr().err
