@@ -123,8 +123,14 @@ def run(args: argparse.Namespace) -> int:
     from weldcorr.sensor import measure
     from weldcorr.sources.formats import FrameLayout, SceneOptions, load_intrinsics, read_scene
 
-    if args.out and Path(args.out).exists() and not args.force:  # a whole config, say
-        raise InputError(f"--out {args.out} exists; pass --force to replace it")
+    if args.out:  # known before the measurement, not after it
+        out = Path(args.out)
+        if out.is_dir():
+            raise InputError(f"--out {out} is a folder; give the file to write")
+        if out.exists() and not args.force:  # a whole config, say
+            raise InputError(f"--out {out} exists; pass --force to replace it")
+        if not out.resolve().parent.is_dir():
+            raise InputError(f"--out {out}: folder {out.resolve().parent} does not exist")
     intrinsics = load_intrinsics(args.intrinsics) if args.intrinsics else None
     scene = read_scene(_frame_files(args.scene),
                        SceneOptions(units=args.scene_units, intrinsics=intrinsics))

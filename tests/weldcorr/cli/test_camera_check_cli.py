@@ -89,3 +89,14 @@ def test_several_frames_write_the_measured_static_share(tmp_path, capsys):
     assert "not measured" not in capsys.readouterr().out
     share = tomllib.loads(out.read_text())["sensor"]["static_share"]
     assert 0.0 <= share < 0.5  # time of flight: fresh noise in every frame
+
+
+@pytest.mark.parametrize(("out", "said"), [("missing/sensor.toml", "does not exist"),
+                                           (".", "is a folder")])
+def test_a_bad_out_is_refused_before_measuring(tmp_path, capsys, monkeypatch, out, said):
+    monkeypatch.chdir(tmp_path)
+    folder = _plate(tmp_path, "kinect_v2", 0.6)
+    assert main(["camera-check", "--scene", str(folder), "--out", out, "--force"]) == 2
+    captured = capsys.readouterr()
+    assert said in captured.err and "Traceback" not in captured.err
+    assert captured.out == ""  # nothing measured, nothing printed
