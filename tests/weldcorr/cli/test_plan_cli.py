@@ -78,3 +78,19 @@ def test_plan_bad_input_exits_2(tmp_path, capsys):
         assert main(["plan", *args]) == 2, args
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err, (args, err)
+
+
+def test_plan_with_a_measured_sensor_model(tmp_path, capsys):
+    sensor = tmp_path / "sensor.toml"  # as weldcorr camera-check writes it
+    sensor.write_text("# weldcorr camera-check: 5 frame(s) of a flat plate at 0.50-0.60 m\n"
+                      "[sensor]\ncorrelation_px = 0.00\nnoise_mm = 5.0\nstatic_share = 0.0\n")
+    rc = main(["plan", "--part", "bracket", "--camera", "d435", "--sensor", str(sensor),
+               "--samples", "2", "--json"])
+    assert rc == 0
+    noisy = json.loads(capsys.readouterr().out)
+    assert noisy["sensor"]["source"] == "measured" and noisy["sensor"]["noise_scale"] > 3
+    assert noisy["nominal"]["inflation"] == 1.0  # measured: independent pixels
+    rc = main(["plan", "--part", "bracket", "--camera", "d435", "--samples", "2", "--json"])
+    assert rc == 0
+    preset = json.loads(capsys.readouterr().out)
+    assert preset["sensor"]["source"] == "preset" and preset["nominal"]["inflation"] > 10
