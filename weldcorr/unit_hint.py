@@ -92,3 +92,25 @@ def model_unit_hint(vertices_m: np.ndarray, given: str, scene_points_m: np.ndarr
         if best is None or n > best.points_likely:
             best = UnitHint(given, unit, n_given, n)
     return best
+
+
+def base_points(frames, T_base_camera: np.ndarray | None) -> np.ndarray:
+    """Every other point of the frames with a return (organized frames: every other row), in
+    the base frame (frames taken as in it without ``T_base_camera``), metres."""
+    from weldcorr.frames import finite_points
+
+    pts = np.concatenate([finite_points(np.asarray(f)[::2] if np.ndim(f) == 3
+                                        else np.asarray(f)) for f in frames])
+    if T_base_camera is None:
+        return pts
+    T = np.asarray(T_base_camera, dtype=np.float64)
+    return pts @ T[:3, :3].T + T[:3, 3]
+
+
+def capture_unit_hint(part, frames, T_base_camera: np.ndarray | None,
+                      config) -> UnitHint | None:
+    """:func:`model_unit_hint` for a loaded ``PartModel`` and one capture's frames, with the
+    pipeline config's search margin and fewest scene points."""
+    return model_unit_hint(part.vertices, part.units, base_points(frames, T_base_camera),
+                           margin_m=config.filters.roi.margin_m,
+                           min_points=config.filters.min_scene_points)

@@ -226,27 +226,11 @@ def _output_path(text: str | None, flag: str, suffixes: tuple[str, ...]) -> Path
     return path
 
 
-def _base_points(frames, T_base_camera):
-    """Every other point of the frames with a return, base frame (metres)."""
-    import numpy as np
-
-    from weldcorr.frames import finite_points
-
-    pts = np.concatenate([finite_points(np.asarray(f)[::2] if np.ndim(f) == 3
-                                        else np.asarray(f)) for f in frames])
-    if T_base_camera is None:
-        return pts
-    T = np.asarray(T_base_camera, dtype=np.float64)
-    return pts @ T[:3, :3].T + T[:3, 3]
-
-
 def _unit_hint(frames, T_base_camera, part, config):
     """``weldcorr.unit_hint``'s verdict on the model's unit against this scene (or None)."""
-    from weldcorr.unit_hint import model_unit_hint
+    from weldcorr.unit_hint import capture_unit_hint
 
-    return model_unit_hint(part.vertices, part.units, _base_points(frames, T_base_camera),
-                           margin_m=config.filters.roi.margin_m,
-                           min_points=config.filters.min_scene_points)
+    return capture_unit_hint(part, frames, T_base_camera, config)
 
 
 def _check_near_part(frames, part, config) -> None:
@@ -255,9 +239,11 @@ def _check_near_part(frames, part, config) -> None:
     the model was read in the wrong unit (said so when the scene tells)."""
     import numpy as np
 
+    from weldcorr.unit_hint import base_points
+
     margin_m = config.filters.roi.margin_m
     lo, hi = part.bounds()
-    pts = _base_points(frames, None)
+    pts = base_points(frames, None)
     if np.all((pts >= lo - margin_m) & (pts <= hi + margin_m), axis=1).any():
         return
     hint = _unit_hint(frames, None, part, config)

@@ -186,6 +186,14 @@ class CellRuntime:
         log.info("alignment %d of capture %d (%s) for %s: accepted=%s reasons=%s kuka=%s",
                  aid, cid, part, who, data["accepted"], data["reasons"],
                  data["correction"]["kuka"])
+        if not data["accepted"]:
+            from weldcorr.unit_hint import capture_unit_hint
+
+            hint = capture_unit_hint(self._model(part), frames, T_base_camera,
+                                     self.pipelines[part])
+            if hint is not None:
+                log.warning("alignment %d (%s): %s", aid, part,
+                            hint.message(f"[parts.{part}] units"))
         return aid
 
     def result(self, aid: int) -> Any:
