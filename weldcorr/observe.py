@@ -233,32 +233,41 @@ def _support_plane(pts: np.ndarray, region: PartRegion, cfg: PipelineConfig) -> 
         part_point=(region.lo + region.hi) / 2)
 
 
+def _strides() -> Iterator[tuple[int, int]]:
+    """Pixel strides (rows, columns), fewest pixels dropped first: 1 x 2, 2 x 2, 2 x 3, ..."""
+    kr, kc = 1, 2
+    while True:
+        yield kr, kc
+        kr, kc = (kc, kc) if kr < kc else (kr, kc + 1)
+
+
 def _pixel_stride(parts: list[tuple[np.ndarray, np.ndarray]], width: int,
-                  crop: ImageCrop | None, budget: int) -> tuple[list, int]:
+                  crop: ImageCrop | None, budget: int) -> tuple[list, float]:
     """The pixels of ``parts`` ((frame, flat pixel indices of a ``width``-wide image or crop)
-    each) on every k-th row and column of the whole image, the smallest k that leaves at most
-    ``budget`` (0: no budget, k = 1), and k."""
+    each) on every kc-th column of every kr-th row of the whole image, the finest stride that
+    leaves at most ``budget`` (0: no budget), and the points' spacing in pixels, sqrt(kr kc)
+    (1: all kept): a correlated patch holds 1 / (kr kc) of its pixels."""
     n = sum(len(px) for _, px in parts)
     if budget <= 0 or n <= budget:
-        return parts, 1
+        return parts, 1.0
     r0, c0 = (0, 0) if crop is None else (crop.r0, crop.c0)
     rc = [np.divmod(np.asarray(px, dtype=np.intp), width) for _, px in parts]
-    k = max(2, math.ceil(math.sqrt(n / budget)))
-    while True:
-        keep = [((r + r0) % k == 0) & ((cc + c0) % k == 0) for r, cc in rc]
+    for kr, kc in _strides():
+        if kr * kc * budget < n:  # cannot fit
+            continue
+        keep = [((r + r0) % kr == 0) & ((cc + c0) % kc == 0) for r, cc in rc]
         if sum(int(m.sum()) for m in keep) <= budget:
             break
-        k += 1
     log.info("ray points: %d over the budget of %d, every %d-th pixel of every %d-th row "
-             "kept", n, budget, k, k)
-    return [(f, px[m]) for (f, px), m in zip(parts, keep, strict=True)], k
+             "kept", n, budget, kc, kr)
+    return [(f, px[m]) for (f, px), m in zip(parts, keep, strict=True)], math.sqrt(kr * kc)
 
 
 def _ray_points(frames, c: _Combined, pixels, box, plane, T_bc, intrinsics,
-                cfg: PipelineConfig, crop: ImageCrop | None = None) -> tuple[RayPoints, int]:
+                cfg: PipelineConfig, crop: ImageCrop | None = None) -> tuple[RayPoints, float]:
     """The mean of the frames consistent with each pixel's median (and how many frames each
     averages), the pixels' 4-neighbours and their rays, base frame; within the point budget,
-    on every k-th pixel of every k-th row (and k)."""
+    on a pixel stride (and the points' spacing in pixels: ``_pixel_stride``)."""
     parts = [(c.median, pixels)]
     if c.sparse is not None:  # in the ROI and off the table, like the others
         extra_pts, extra = _in_base(c.sparse, box, T_bc, c.few)
@@ -415,7 +424,7 @@ def observe(frames: Sequence[np.ndarray], T_base_camera: np.ndarray | None, regi
             plane = _support_plane(pts, region, cfg)
             above = plane_mask(pts, plane, flt.plane.distance_m)
             pts, pixels = pts[above], pixels[above]
-    rays, stride = None, 1
+    rays, stride = None, 1.0
     if rays_wanted:
         with timer.stage("mean"):
             rays, stride = _ray_points(frames, c, pixels, box, plane, T_bc, intrinsics, cfg,

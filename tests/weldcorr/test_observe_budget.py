@@ -34,8 +34,9 @@ def test_budgets_bound_the_points_and_space_the_sensor_model(d435) -> None:
     tight = observe(scene.frames, scene.T_base_camera, region, _cfg(n_scene // 3, n_rays // 3))
     assert n_scene // 5 < len(tight.points) <= n_scene // 3
     assert n_rays // 10 < len(tight.ray_points) <= n_rays // 3
-    k = tight.sensor.spacing_px  # every k-th pixel of every k-th row: k >= 2
-    assert k >= 2 and k == int(k)
+    k = tight.sensor.spacing_px  # sqrt(rows x columns) of the stride: 1 x 2, 2 x 2, 2 x 3, ...
+    assert k >= np.sqrt(2) and any(np.isclose(k * k, a * b) for a in range(1, 5)
+                                   for b in (a, a + 1))
     assert free.sensor.spacing_px == 1.0
     assert tight.inflation < free.inflation  # points k pixels apart share less of their noise
     assert tight.sensor.correlation_px == free.sensor.correlation_px

@@ -159,19 +159,20 @@ class MlsConfig(BaseModel):
 
 class BudgetConfig(BaseModel):
     """Point budgets: how many points the registration gets at most, whatever the camera's
-    pixel count (0: no budget). A Kinect v2 at 0.7 m gives about 10,000-16,000 of each on the
-    sample parts, inside the defaults."""
+    pixel count (0: no budget). A Kinect v2 at 0.7 m gives about 10,000-30,000 of each on the
+    five sample parts, inside the defaults."""
 
     model_config = _STRICT
 
     scene_points: int = Field(
-        default=16000, ge=0, description="scene points after the voxel grid: a larger count "
+        default=32000, ge=0, description="scene points after the voxel grid: a larger count "
         "coarsens the grid until it fits (outliers, MLS and every ICP then run on that many)",
     )
     ray_points: int = Field(
-        default=16000, ge=0, description="points the ray refinement fits (organized frames): "
-        "a larger count keeps every k-th pixel of every k-th row, the smallest k that fits "
-        "(the sensor model counts the points k pixels apart)",
+        default=32000, ge=0, description="points the ray refinement fits (organized frames): "
+        "a larger count keeps the pixels of the finest stride that fits (every 2nd column, "
+        "then every 2nd of every 2nd row, 2 x 3, 3 x 3, ...; the sensor model counts the "
+        "points sqrt(rows x columns) pixels apart)",
     )
 
 
