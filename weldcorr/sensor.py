@@ -127,10 +127,11 @@ class SensorModel:
 
     def for_spacing(self, spacing_px: float) -> SensorModel:
         """The same model for a fit that weighs single pixels ``spacing_px`` pixels apart
-        (>= 1: every k-th pixel)."""
+        (>= 1: every k-th pixel): ``inflation_factor`` with both lengths in units of the
+        spacing (``independent_px`` too is a length in pixels)."""
         spacing = max(float(spacing_px), 1.0)
         return replace(self, spacing_px=spacing, inflation=inflation_factor(
-            self.correlation_px / spacing, self.independent_px))
+            self.correlation_px / spacing, self.independent_px / spacing))
 
     def for_voxels(self, spacing_px: float) -> SensorModel:
         """The same model for a fit that weighs the means of voxels ``spacing_px`` pixels

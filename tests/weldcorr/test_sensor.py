@@ -100,8 +100,12 @@ def test_a_voxel_grid_spaces_the_correlation_out() -> None:
     m = measure(_frames(2.0, 0.5), np.ones((H, W), bool), SensorConfig())
     assert m is not None and m.inflation > 20
     assert m.for_spacing(1.0).inflation == pytest.approx(m.inflation)
-    coarse = m.for_spacing(m.correlation_px)  # one point per correlated length: independent
-    assert coarse.inflation == 1.0 and coarse.correlation_px == m.correlation_px
+    # points one correlation length apart still share exp(-1) with each neighbour
+    one = m.for_spacing(m.correlation_px)
+    assert one.inflation == pytest.approx(inflation_factor(1.0, 0.0), rel=0.1)
+    coarse = m.for_spacing(3 * m.correlation_px)  # exp(-9): independent
+    assert coarse.inflation == pytest.approx(1.0, abs=0.01)
+    assert coarse.correlation_px == m.correlation_px
     assert 1.0 < m.for_spacing(2.0).inflation < m.inflation
 
 
