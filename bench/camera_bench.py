@@ -318,6 +318,9 @@ def main(argv: list[str] | None = None) -> int:
     meta = {"presets": presets, "parts": parts, "local": args.local, "global": args.global_,
             "adversarial": args.adversarial, "seed": args.seed}
     done = _resumed(out, meta) if args.resume else {}
+    if done is None:
+        ap.error(f"--resume: {out} is from a run with other arguments; give another --out "
+                 "(or remove the file to start afresh)")
     rows: list[dict] = []
     with tempfile.TemporaryDirectory(prefix="camera_bench_") as tmp:
         scenes_dir = args.out / "scenes" if args.keep_scenes else Path(tmp)
@@ -360,15 +363,15 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _resumed(out: Path, meta: dict) -> dict[str, dict]:
-    """The rows of an earlier run with the same arguments, by scene name (none otherwise)."""
+def _resumed(out: Path, meta: dict) -> dict[str, dict] | None:
+    """The rows of an earlier run with the same arguments, by scene name: none without a
+    readable file, None for a run with other arguments (its file is not overwritten)."""
     try:
         data = json.loads(out.read_text())
     except (OSError, ValueError):
         return {}
     if data.get("args") != meta:
-        print(f"{out}: from a run with other arguments; starting afresh", flush=True)
-        return {}
+        return None
     return {r["name"]: r for r in data.get("rows", [])}
 
 

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from bench.camera_acceptance import agreement, criteria
 from bench.camera_bench import main, scene_specs, summarize
 
@@ -108,3 +110,14 @@ def test_resume_and_check_on_a_finished_run(tmp_path, capsys):
     assert main([*args, "--check"]) == 1
     out = capsys.readouterr().out
     assert "d415 local_in_target" in out and "d415 outside_target" in out
+
+
+def test_resume_keeps_a_run_with_other_arguments(tmp_path, capsys):
+    results = tmp_path / "results.json"
+    results.write_text(json.dumps({"args": {"presets": ["d435"]}, "rows": []}))
+    with pytest.raises(SystemExit) as exc:
+        main(["--presets", "d415", "--parts", "bracket", "--local", "1", "--global", "0",
+              "--adversarial", "0", "--seed", "0", "--out", str(tmp_path), "--resume"])
+    assert exc.value.code == 2
+    assert "other arguments" in capsys.readouterr().err
+    assert json.loads(results.read_text())["args"] == {"presets": ["d435"]}
