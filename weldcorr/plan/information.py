@@ -13,7 +13,10 @@ imager and its projector to see the point (their shadows and their own grazing i
 The pixel adds ``J^T J / sigma_n^2`` with ``J = [h x n, n]`` (h from the part's centre), and
 the inverse of the sum, multiplied by the information inflation of the noise's correlation
 (``weldcorr.sensor.inflation_factor``: correlated pixels do not count as independent), is the
-predicted covariance of the correction. Base frame, metres, radians.
+predicted covariance of the correction. Where the part has more pixels than the ray fit's
+point budget (``[filters.budget] ray_points``), the fit keeps one of every kr x kc of them; the
+information is that of the kept pixels and the correlation is counted in their spacing, as
+the pipeline's observation does. Base frame, metres, radians.
 """
 
 from __future__ import annotations
@@ -37,7 +40,8 @@ class PixelInformation:
     """What the pixels on the part carry: ``rows``/``cols`` (image pixels, every ``stride``-th),
     ``J`` (n, 6) and ``weight`` (n,) per pixel (1/sigma_n^2 times stride^2), the information
     ``H`` (6x6, twist about ``centre_m``), the ``inflation`` of the covariance, and
-    ``in_view``: every vertex of the part in the image and in the working range."""
+    ``in_view``: every vertex of the part in the image and in the working range. ``weight``
+    and ``H`` are those of the pixels the fit keeps (``ray_keep``: one of that many)."""
 
     rows: np.ndarray
     cols: np.ndarray
@@ -48,6 +52,7 @@ class PixelInformation:
     inflation: float
     stride: int
     in_view: bool
+    ray_keep: float = 1.0  # the fit keeps one of this many pixels (its point budget)
 
     @property
     def pixels(self) -> int:
@@ -194,9 +199,25 @@ def pixel_information(mesh: trimesh.Trimesh, C: np.ndarray, T_base_camera: np.nd
     n_base = n @ C[:3, :3].T
     J = np.hstack([np.cross(points - centre, n_base), n_base])
     H = J.T @ (J * weight[:, None])
-    spacing = 1.0
-    if frames == 1 and len(z):  # one frame: the fit weighs a voxel grid, not the pixels
-        spacing = max(limits.voxel_m / (float(np.median(z)) / K.fx), 1.0)
-    inflation = inflation_factor(sensor.correlation_px / spacing, sensor.independent_px)
-    return PixelInformation(rows[idx], cols[idx], J, weight, H, centre, inflation, stride,
-                            in_view)
+    kept = 1.0
+    if frames > 1:  # the ray fit weighs single pixels, on a stride beyond its point budget
+        kept = ray_stride(int(np.count_nonzero(weight > 0)) * stride**2, limits.ray_budget)
+    # one frame: the fit weighs voxel means of all the pixels; the correlation between them
+    # counts as it does between single pixels
+    spacing = math.sqrt(kept)
+    inflation = inflation_factor(sensor.correlation_px / spacing,
+                                 sensor.independent_px / spacing)
+    return PixelInformation(rows[idx], cols[idx], J, weight / kept, H / kept, centre,
+                            inflation, stride, in_view, kept)
+
+
+def ray_stride(pixels: int, budget: int) -> float:
+    """How many pixels the ray fit keeps one of (kr x kc: every kc-th pixel of every kr-th
+    row, the finest of 1 x 2, 2 x 2, 2 x 3, 3 x 3, ... that leaves at most ``budget``; 1 for
+    no budget or few enough pixels), as the pipeline's observation strides them."""
+    if budget <= 0 or pixels <= budget:
+        return 1.0
+    kr, kc = 1, 2
+    while kr * kc * budget < pixels:
+        kr, kc = (kc, kc) if kr < kc else (kr, kc + 1)
+    return float(kr * kc)

@@ -101,21 +101,21 @@ class Tolerance:
 @dataclass(frozen=True)
 class Limits:
     """What the plan calls acceptable: the gates' uncertainty limits (1 sigma) and the fit's
-    settings the information model follows (``RaysConfig``, voxel size, frames a pixel needs)."""
+    settings the information model follows (``RaysConfig``, the ray fit's point budget)."""
 
     max_uncertainty_mm: float = 0.14
     max_uncertainty_deg: float = 0.04
     max_incidence_deg: float = 88.0
     frame_floor: float = 0.07
     floor_from_frames: int = 5
-    voxel_m: float = 0.001
+    ray_budget: int = 32000
 
     @classmethod
     def from_pipeline(cls, cfg) -> Limits:
         rays = cfg.registration.rays
+        budget = getattr(getattr(cfg.filters, "budget", None), "ray_points", 0)
         return cls(cfg.gates.max_uncertainty_mm, cfg.gates.max_uncertainty_deg,
-                   rays.max_incidence_deg, rays.frame_floor, rays.floor_from_frames,
-                   cfg.filters.voxel.size_m)
+                   rays.max_incidence_deg, rays.frame_floor, rays.floor_from_frames, budget)
 
 
 def load_part(part: str, units: str = "mm") -> PlanPart:

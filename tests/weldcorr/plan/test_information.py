@@ -10,7 +10,12 @@ import trimesh
 
 from cad.camera import look_at
 from cad.camera_presets import camera_preset
-from weldcorr.plan.information import covariance_of, part_in_view, pixel_information
+from weldcorr.plan.information import (
+    covariance_of,
+    part_in_view,
+    pixel_information,
+    ray_stride,
+)
 from weldcorr.plan.inputs import Limits, SensorSpec, preset_sensor
 from weldcorr.sensor import inflation_factor
 
@@ -67,14 +72,21 @@ def test_correlation_and_static_share_count_as_the_pipeline_counts_them():
     T = _above(0.7)
     spec = preset_sensor(preset)
     assert spec.correlation_px == 4.0 and spec.static_share == 0.5  # 1/e of a 2 px kernel
-    corr = pixel_information(mesh, np.eye(4), T, preset, spec, 5, Limits())
-    assert math.isclose(corr.inflation, inflation_factor(4.0))
+    every = Limits(ray_budget=0)  # the fit keeps every pixel
+    corr = pixel_information(mesh, np.eye(4), T, preset, spec, 5, every)
+    assert math.isclose(corr.inflation, inflation_factor(4.0)) and corr.ray_keep == 1.0
     white = pixel_information(mesh, np.eye(4), T, preset, replace(spec, correlation_px=0.0),
-                              5, Limits())
+                              5, every)
     assert white.inflation == 1.0
     assert np.allclose(corr.covariance()[5, 5], white.covariance()[5, 5] * corr.inflation)
+    # over the point budget the fit keeps every 2nd pixel of every 2nd row (80,000 pixels
+    # here): a quarter of the information, the correlation counted in 2-pixel spacings
+    budget = pixel_information(mesh, np.eye(4), T, preset, spec, 5, Limits(ray_budget=32000))
+    assert corr.pixels > 4 * 20_000 and budget.ray_keep == 4.0
+    assert np.allclose(budget.H, corr.H / 4)
+    assert math.isclose(budget.inflation, inflation_factor(2.0, 0.5))
     # the static half of the variance does not average: 50 frames give little over 5
-    no_floor = Limits(frame_floor=0.0)
+    no_floor = Limits(frame_floor=0.0, ray_budget=0)
     five = pixel_information(mesh, np.eye(4), T, preset, spec, 5, no_floor).H[5, 5]
     fifty = pixel_information(mesh, np.eye(4), T, preset, spec, 50, no_floor).H[5, 5]
     assert math.isclose(fifty / five, (0.5 + 0.5 / 5) / (0.5 + 0.5 / 50), rel_tol=0.05)
@@ -100,6 +112,14 @@ def test_a_part_beyond_the_image_is_not_in_view():
     T = _above(0.3)
     assert not part_in_view(mesh.vertices, T, preset.intrinsics)
     assert part_in_view(mesh.vertices, _above(1.1), preset.intrinsics)
+
+
+def test_ray_stride_follows_the_pipelines_order():
+    assert ray_stride(30_000, 32_000) == 1.0 and ray_stride(10**6, 0) == 1.0
+    assert ray_stride(60_000, 32_000) == 2.0  # every 2nd column
+    assert ray_stride(100_000, 32_000) == 4.0  # 2 x 2
+    assert ray_stride(150_000, 32_000) == 6.0  # 2 x 3
+    assert ray_stride(250_000, 32_000) == 9.0  # 3 x 3
 
 
 def test_covariance_of_a_free_direction_is_infinite():
