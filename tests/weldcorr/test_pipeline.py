@@ -73,8 +73,10 @@ def test_to_json_is_the_align_contract(aligned):
     assert data["quality"]["rmse_mm"] == pytest.approx(result.rmse_m * 1e3)
     assert 0.0 <= data["quality"]["free_space"] < 0.05  # checked: organized, calibrated, mesh
     peak = data["quality"]["peak"]  # every probe along the weakest directions lowers fitness
-    assert set(peak) == {"gain", "step_mm", "direction", "hidden"} and peak["gain"] < 0.0
+    assert set(peak) == {"gain", "step_mm", "direction", "hidden", "probed",
+                         "significance"} and peak["gain"] < 0.0
     assert isinstance(peak["hidden"], int) and peak["hidden"] >= 0
+    assert peak["probed"] > 0 and peak["significance"] >= 2.0  # every probe's drop significant
     assert abs(peak["step_mm"]) in (4.0, 8.0)
     u = data["quality"]["uncertainty"]  # from the fit along the camera's rays
     assert set(u) == {"rotation_deg", "vertex_rms_mm", "vertex_max_mm"}
