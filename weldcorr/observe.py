@@ -91,9 +91,14 @@ def _in_base(frame: np.ndarray, box, T_bc: np.ndarray | None,
     frame, inside the ROI ``box`` (lo, hi; base frame) when one is given, and their indices
     in the flattened frame; only among the flat indices ``candidates`` when given."""
     pts = np.asarray(frame).reshape(-1, 3)
-    idx = np.arange(len(pts)) if candidates is None else np.asarray(candidates, dtype=np.intp)
-    if box is not None and T_bc is not None:  # cheap pre-crop before the transform
-        idx = idx[box_mask(pts[idx], *camera_box(*box, T_bc))]
+    pre = box is not None and T_bc is not None  # cheap pre-crop before the transform
+    if candidates is None:  # every pixel: no copy of the whole frame for the pre-crop
+        idx = (np.flatnonzero(box_mask(pts, *camera_box(*box, T_bc))) if pre
+               else np.arange(len(pts)))
+    else:
+        idx = np.asarray(candidates, dtype=np.intp)
+        if pre:
+            idx = idx[box_mask(pts[idx], *camera_box(*box, T_bc))]
     idx = idx[fr.return_mask(pts[idx])]  # NaN / inf / the all-zero point: no return
     out = pts[idx].astype(np.float64)
     if T_bc is not None:
