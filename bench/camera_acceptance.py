@@ -173,3 +173,38 @@ def print_agreement(summary: list[dict]) -> None:
               f"{a['measured_accepted_share']:>8.2f} {a['predicted_and_accepted']:>5} "
               f"{a['predicted_but_refused']:>9} {a['unpredicted_but_accepted']:>8} "
               f"{f(a['sigma_mm_ratio_median']):>17} {f(a['sigma_deg_ratio_median']):>6}")
+
+
+def reach_by_distance(rows: list[dict], bins: int = 3) -> list[dict]:
+    """Per preset, set and third of its mounting range: the scenes, how many plan predicts
+    reachable, and how many the pipeline accepted in target (of all, and of the reachable)."""
+    from cad.camera_presets import PRESETS
+
+    out = []
+    for (preset, set_name) in dict.fromkeys((r["preset"], r["set"]) for r in rows
+                                            if r["set"] != "adversarial"):
+        lo, hi = PRESETS[preset].mounting_range_m
+        edges = np.linspace(lo, hi, bins + 1)
+        sel = [r for r in rows if r["preset"] == preset and r["set"] == set_name]
+        for k in range(bins):
+            inside = [r for r in sel if edges[k] <= r["distance_m"] <= edges[k + 1]
+                      and (k == 0 or r["distance_m"] > edges[k])]
+            reach = [r for r in inside if r.get("plan_acceptable")]
+            out.append({"preset": preset, "set": set_name,
+                        "distance_m": (float(edges[k]), float(edges[k + 1])),
+                        "scenes": len(inside), "plan_reachable": len(reach),
+                        "in_target": sum(r["accepted"] and r["in_target"] for r in inside),
+                        "reachable_in_target": sum(r["accepted"] and r["in_target"]
+                                                   for r in reach)})
+    return out
+
+
+def print_reach(rows: list[dict]) -> None:
+    """``reach_by_distance`` as a table."""
+    print(f"{'preset':<17} {'set':<7} {'distance m':>11} {'n':>3} {'plan reach':>10} "
+          f"{'in target':>9} {'of reachable':>12}")
+    for b in reach_by_distance(rows):
+        lo, hi = b["distance_m"]
+        print(f"{b['preset']:<17} {b['set']:<7} {lo:>5.2f}-{hi:<5.2f} {b['scenes']:>3} "
+              f"{b['plan_reachable']:>10} {b['in_target']:>9} {b['reachable_in_target']:>12}")
+

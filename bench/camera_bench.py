@@ -55,6 +55,7 @@ from bench.camera_acceptance import (
     criteria,
     plan_columns,
     print_agreement,
+    print_reach,
     reachable_counts,
 )
 from bench.covariance_check import error_twist, mahalanobis
@@ -349,6 +350,8 @@ def main(argv: list[str] | None = None) -> int:
     print("plan's prediction against the pipeline (accepted shares; verdict counts; median "
           "ratio of the fit's own sigma to plan's):")
     print_agreement(summary)
+    print("by distance (thirds of each preset's mounting range):")
+    print_reach(rows)
     print(f"wrote {out}")
     if args.check:
         checked = criteria(summary)

@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from bench.camera_acceptance import agreement, criteria
+from bench.camera_acceptance import agreement, criteria, reach_by_distance
 from bench.camera_bench import main, scene_specs, summarize
 
 
@@ -20,7 +20,7 @@ def _row(preset, set_name, i, *, accepted=True, in_target=True, max_mm=0.1, d2=6
             "max_mm": max_mm, "rot_deg": 0.01, "sigma_mm": sigma_mm, "sigma_deg": 0.01,
             "d2": d2, "total_ms": 500.0, "total_cached_ms": 400.0,
             "plan_acceptable": plan, "plan_in_view": True, "plan_sigma_mm": plan_sigma_mm,
-            "plan_sigma_deg": 0.008}
+            "plan_sigma_deg": 0.008, "distance_m": 0.75}
 
 
 def _good(preset="d415"):
@@ -121,3 +121,14 @@ def test_resume_keeps_a_run_with_other_arguments(tmp_path, capsys):
     assert exc.value.code == 2
     assert "other arguments" in capsys.readouterr().err
     assert json.loads(results.read_text())["args"] == {"presets": ["d435"]}
+
+
+def test_reach_by_distance_bins_each_scene_once():
+    rows = [dict(_row("d435", "local", i, accepted=i % 2 == 0, in_target=i % 2 == 0,
+                      plan=i < 3), distance_m=0.6 + 0.06 * i) for i in range(11)]
+    bins = reach_by_distance(rows)  # d435 mounts at 0.6-1.2 m: thirds of 0.2 m
+    assert [b["scenes"] for b in bins] == [4, 3, 4]
+    assert sum(b["scenes"] for b in bins) == len(rows)
+    assert [b["plan_reachable"] for b in bins] == [3, 0, 0]
+    assert [b["reachable_in_target"] for b in bins] == [2, 0, 0]  # scenes 0 and 2
+    assert [b["in_target"] for b in bins] == [2, 2, 2]
