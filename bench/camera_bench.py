@@ -290,6 +290,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--resume", action="store_true",
                     help="keep the scenes OUT/results.json already holds from a run with the "
                          "same arguments and run only the others")
+    ap.add_argument("--replan", action="store_true",
+                    help="with --resume: compute plan's columns of the kept scenes again "
+                         "(nothing rendered; after a change of weldcorr.plan)")
     ap.add_argument("--check", action="store_true",
                     help="check the acceptance criteria at the end: exit 1 when one fails, "
                          "printing which")
@@ -327,7 +330,10 @@ def main(argv: list[str] | None = None) -> int:
         scenes_dir = args.out / "scenes" if args.keep_scenes else Path(tmp)
         for spec in specs:
             if spec["name"] in done:
-                rows.append(done[spec["name"]])
+                row = done[spec["name"]]
+                if args.replan:
+                    row = {**row, **_replan(spec)}
+                rows.append(row)
                 continue
             row = run_scene(spec, scenes_dir)
             rows.append(row)
@@ -364,6 +370,16 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         print(f"acceptance: all {len(checked)} criteria hold")
     return 0
+
+
+def _replan(spec: dict) -> dict:
+    """plan's columns of a scene, from its spec alone."""
+    from cad.camera import default_camera_pose
+
+    T_bc = default_camera_pose(TARGET_M, spec["distance_m"], spec["tilt_deg"],
+                               spec["azimuth_deg"])
+    cfg = pipeline_config("local" if spec["set"] == "adversarial" else spec["set"])
+    return plan_columns(spec, T_bc, cfg)
 
 
 def _resumed(out: Path, meta: dict) -> dict[str, dict] | None:

@@ -132,3 +132,20 @@ def test_reach_by_distance_bins_each_scene_once():
     assert [b["plan_reachable"] for b in bins] == [3, 0, 0]
     assert [b["reachable_in_target"] for b in bins] == [2, 0, 0]  # scenes 0 and 2
     assert [b["in_target"] for b in bins] == [2, 2, 2]
+
+
+def test_replan_recomputes_plans_columns_from_the_specs(tmp_path):
+    specs = scene_specs(["kinect_v2"], ["flange"], {"local": 2, "global": 0, "adversarial": 0},
+                        0)
+    rows = [_row("kinect_v2", "local", i) for i in range(2)]
+    meta = {"presets": ["kinect_v2"], "parts": ["flange"], "local": 2, "global": 0,
+            "adversarial": 0, "seed": 0}
+    (tmp_path / "results.json").write_text(json.dumps({"args": meta, "rows": rows}))
+    assert main(["--presets", "kinect_v2", "--parts", "flange", "--local", "2", "--global",
+                 "0", "--adversarial", "0", "--seed", "0", "--out", str(tmp_path),
+                 "--resume", "--replan"]) == 0
+    new = json.loads((tmp_path / "results.json").read_text())["rows"]
+    assert [r["name"] for r in new] == [s["name"] for s in specs]
+    for r in new:  # the flange seen by the default camera's kind: finite, within the gates
+        assert r["plan_sigma_mm"] != 0.04 and 0 < r["plan_sigma_mm"] < 0.14
+        assert r["plan_in_view"] and r["accepted"]  # the pipeline's columns are kept
