@@ -16,9 +16,13 @@ noise level before the fit.
   ``static_share``: the share of one frame's noise variance that is the same in every frame;
 - ``correlation_px``: the distance (pixels) at which the noise's autocorrelation falls to 1/e;
 - ``inflation``: the factor the covariance of the correction is multiplied by, because
-  correlated points do not each carry independent information (``inflation_factor`` of the
-  correlation length in units of the points' spacing, ``spacing_px``: 1 where the fit weighs
-  the pixels themselves, the voxel over the pixel's footprint where it weighs a voxel grid).
+  correlated points do not each carry independent information: ``inflation_factor`` of the
+  correlation length in units of the points' spacing ``spacing_px`` (1 where the fit weighs
+  every pixel, k for every k-th pixel: ``for_spacing``), or ``block_inflation`` where it weighs
+  voxel means ``spacing_px`` pixels wide (``for_voxels``).
+
+The fit's weights come from its own residuals (``weldcorr.registration.rays``); the model sets
+their floor there (``rays.with_sensor``) and the inflation of the covariance.
 """
 
 from __future__ import annotations

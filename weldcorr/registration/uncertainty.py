@@ -10,8 +10,10 @@ part's vertices it says how far, one standard deviation, the correction may move
 from where the data put it; the gate (``GatesConfig.max_uncertainty_mm`` / ``_deg``) refuses a
 correction whose figures exceed its limits. Where the camera's noise is correlated between
 pixels (active stereo), the covariance is multiplied by the capture's measured information
-inflation (``weldcorr.sensor``: about the correlated patch's area in pixels; exactly 1 for
-independent pixels). Beyond 5 frames part of the error no longer
+inflation (``weldcorr.sensor``: about the correlated patch's area in units of the fitted
+points' spacing; exactly 1 for independent pixels). The weights' floor follows the capture's
+measured noise (``rays.with_sensor``), so a precise camera's prediction is not held at the
+configured 0.1 mm. Beyond 5 frames part of the error no longer
 averages out; the information counts that too (``RaysConfig.frame_floor``).
 
 Measured on the 80 simulated ±150 mm scenes (docs/registration.md, "Uncertainty"): it is
