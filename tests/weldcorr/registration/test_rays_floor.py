@@ -52,3 +52,30 @@ def test_clean_points_with_a_low_floor_still_settle() -> None:
         MeshSurface.of(mesh), pts, CAMERA, start, RaysConfig(iterations=3, min_sigma_m=1e-6))
     assert converged and iterations > 3
     assert vertex_errors(mesh.vertices, np.eye(4), T).max() < 2e-6
+
+
+def test_a_precise_camera_is_predicted_by_its_own_noise_not_the_floor() -> None:
+    """20 clouds of one pose with 0.03 mm range noise (structured light): with the floor from
+    the sensor model the predicted RMS vertex error matches the scatter of the fits; with the
+    configured 0.1 mm floor it is several times too large (about 7 here)."""
+    from weldcorr.registration.geometry import transform
+    from weldcorr.registration.rays import information_along_rays
+    from weldcorr.registration.uncertainty import from_information
+
+    mesh = bracket()
+    surface, plain = MeshSurface.of(mesh), RaysConfig()
+    cfg = with_sensor(plain, SensorModel(3e-5, 0.0, 1.0, 5000, 1))
+    errs, pred, pred_plain = [], [], []
+    for seed in range(20):
+        pts, _ = visible(mesh, 4000, seed, noise_m=3e-5)
+        T, _, _ = refine_along_rays(surface, pts, CAMERA, np.eye(4), cfg)
+        errs.append(np.sqrt(np.mean(vertex_errors(mesh.vertices, np.eye(4), T) ** 2)))
+        V = transform(T, mesh.vertices)
+        pred.append(from_information(information_along_rays(surface, pts, CAMERA, T, cfg),
+                                     surface.centre, V).vertex_rms_mm * 1e-3)
+        pred_plain.append(from_information(
+            information_along_rays(surface, pts, CAMERA, T, plain), surface.centre,
+            V).vertex_rms_mm * 1e-3)
+    measured = float(np.sqrt(np.mean(np.square(errs))))
+    assert 0.7 < measured / float(np.mean(pred)) < 1.3, (measured, np.mean(pred))
+    assert float(np.mean(pred_plain)) > 2 * measured
