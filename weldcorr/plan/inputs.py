@@ -74,8 +74,8 @@ class Mounting:
     def describe(self) -> str:
         if self.calibration is not None:
             return f"calibration {self.calibration}"
-        return (f"{self.distance_m:.2f} m, azimuth {self.azimuth_deg:.0f} deg, tilt "
-                f"{self.tilt_deg:.0f} deg")
+        return (f"{self.distance_m:.2f} m, azimuth {self.azimuth_deg:g} deg, tilt "
+                f"{self.tilt_deg:g} deg")
 
     def as_json(self) -> dict:
         return {"distance_m": self.distance_m, "azimuth_deg": self.azimuth_deg,

@@ -53,8 +53,11 @@ def advice(pred: Prediction) -> list[str]:
     mm90 = pred.sigma_quantiles("sigma_mm")[1]
     deg90 = pred.sigma_quantiles("sigma_deg")[1]
     if mm90 > lim.max_uncertainty_mm or deg90 > lim.max_uncertainty_deg:
-        out.append(f"too uncertain (weakest: {pred.nominal.weak.name}): a nearer camera, more "
-                   "frames, or another angle that sees the faces of the picture squarely "
+        share = pred.plan.sensor.static_share
+        frames = ("more frames help little (a static share of the noise, "
+                  f"{share:.2f}, does not average), " if share >= 0.3 else "more frames, ")
+        out.append(f"too uncertain (weakest: {pred.nominal.weak.name}): a nearer camera, "
+                   f"{frames}or another angle that sees the faces of the picture squarely "
                    "(weldcorr plan --sweep compares mountings)")
     return out
 
