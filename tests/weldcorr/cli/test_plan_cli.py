@@ -94,3 +94,13 @@ def test_plan_with_a_measured_sensor_model(tmp_path, capsys):
     assert rc == 0
     preset = json.loads(capsys.readouterr().out)
     assert preset["sensor"]["source"] == "preset" and preset["nominal"]["inflation"] > 10
+
+
+def test_plan_takes_the_gate_limits_of_a_cell_config(tmp_path, capsys):
+    cell = tmp_path / "cell.toml"
+    cell.write_text('[parts.bracket]\nmodel = "sample:bracket"\n'
+                    '[parts.bracket.pipeline.gates]\nmax_uncertainty_deg = 0.0001\n')
+    rc = main(["plan", "--part", "bracket", "--samples", "2", "--config", str(cell), "--json"])
+    assert rc == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["limits"]["max_uncertainty_deg"] == 0.0001 and data["accepted_share"] == 0.0
