@@ -94,13 +94,16 @@ def model_unit_hint(vertices_m: np.ndarray, given: str, scene_points_m: np.ndarr
     return best
 
 
-def base_points(frames, T_base_camera: np.ndarray | None) -> np.ndarray:
-    """Every other point of the frames with a return (organized frames: every other row), in
-    the base frame (frames taken as in it without ``T_base_camera``), metres."""
+def base_points(frames, T_base_camera: np.ndarray | None,
+                max_points: int = MAX_SCENE_POINTS) -> np.ndarray:
+    """An even subsample (at most about ``max_points`` pixels looked at) of the frames' points
+    with a return, in the base frame (frames taken as in it without ``T_base_camera``),
+    metres."""
     from weldcorr.frames import finite_points
 
-    pts = np.concatenate([finite_points(np.asarray(f)[::2] if np.ndim(f) == 3
-                                        else np.asarray(f)) for f in frames])
+    total = sum(np.size(f) // 3 for f in frames)
+    step = max(1, -(-total // max_points))
+    pts = np.concatenate([finite_points(np.asarray(f).reshape(-1, 3)[::step]) for f in frames])
     if T_base_camera is None:
         return pts
     T = np.asarray(T_base_camera, dtype=np.float64)
