@@ -65,9 +65,8 @@ def test_every_float_setting_refuses_non_finite_values(value):
     took = []
     for model, name in FLOAT_FIELDS:
         ann = model.model_fields[name].annotation
-        if ann is float or ann == float | None:
-            candidate = value
-        elif isinstance(model.model_fields[name].get_default(), str):  # a float or "auto"
+        auto = isinstance(model.model_fields[name].get_default(), str)  # a float or "auto"
+        if ann is float or ann == float | None or auto:
             candidate = value
         else:  # tuples and lists of floats: one element non-finite is enough
             default = model.model_fields[name].get_default(call_default_factory=True)
