@@ -101,7 +101,8 @@ def summarize(rows: list[dict], trees: list[str]) -> list[dict]:
             ok = [r for r in mine if r["tree"] == tree and "error" not in r]
             entry[tree] = {
                 "accepted": sum(r["accepted"] for r in ok),
-                "in_target": sum(r["in_target"] for r in ok),
+                "in_target": sum(r["in_target"] for r in ok),  # whatever the verdict
+                "accepted_in_target": sum(r["accepted"] and r["in_target"] for r in ok),
                 "accepted_outside": sum(r["accepted"] and not r["in_target"] for r in ok),
                 "median_accepted_ms": _median([r["total_ms"] for r in ok if r["accepted"]]),
                 "median_refused_ms": _median([r["total_ms"] for r in ok if not r["accepted"]]),
@@ -135,22 +136,23 @@ def _x(v: float | None) -> str:
 
 def print_table(summary: list[dict], trees: list[str]) -> None:
     cur = trees[0]
-    head = ("| preset | scenes | accepted / in target / outside | median accepted (s) | "
+    head = ("| preset | scenes | accepted: in target / outside | median accepted (s) | "
             "median refused (s) | peak memory (MB) |")
     if len(trees) == 2:
-        head += (" reference: accepted / in target | reference accepted / refused (s) | "
+        head += (" reference accepted: in target / outside | reference accepted / refused (s) | "
                  "ratio accepted / refused / per scene |")
     print(head)
     print("|" + "---|" * head.count(" |"))
     for e in summary:
         c = e[cur]
-        line = (f"| {e['preset']} | {e['scenes']} | {c['accepted']} / {c['in_target']} / "
+        line = (f"| {e['preset']} | {e['scenes']} | {c['accepted_in_target']} / "
                 f"{c['accepted_outside']} | {_s(c['median_accepted_ms'])} | "
                 f"{_s(c['median_refused_ms'])} | "
                 f"{'-' if c['peak_rss_mb'] is None else round(c['peak_rss_mb'])} |")
         if len(trees) == 2:
             r = e[trees[1]]
-            line += (f" {r['accepted']} / {r['in_target']} | {_s(r['median_accepted_ms'])} / "
+            line += (f" {r['accepted_in_target']} / {r['accepted_outside']} | "
+                     f"{_s(r['median_accepted_ms'])} / "
                      f"{_s(r['median_refused_ms'])} | {_x(e['ratio_accepted'])} / "
                      f"{_x(e['ratio_refused'])} / {_x(e['median_scene_ratio'])} |")
         print(line)

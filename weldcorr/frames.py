@@ -332,9 +332,10 @@ def neighbour_rays(shape: tuple[int, int], pixels: np.ndarray, fx: float, fy: fl
 
 
 def estimate_intrinsics(
-    frame: np.ndarray, max_residual_px: float = 0.5
+    frame: np.ndarray, max_residual_px: float = 0.5, step: int = 7
 ) -> tuple[float, float, float, float] | None:
-    """(fx, fy, cx, cy) of an organized frame in camera coordinates, fitted to u = fx x/z + cx.
+    """(fx, fy, cx, cy) of an organized frame in camera coordinates, fitted to u = fx x/z + cx
+    on every ``step``-th pixel.
 
     Returns None for an unorganized frame, too few returns, or a poor fit (e.g. the frame is not
     in camera coordinates).
@@ -343,7 +344,7 @@ def estimate_intrinsics(
         return None
     H, W = frame.shape[:2]
     flat = np.asarray(frame).reshape(-1, 3)
-    every = np.arange(0, len(flat), 7)  # a sparse pixel subset is plenty for four numbers
+    every = np.arange(0, len(flat), step)  # a sparse pixel subset is plenty for four numbers
     sub = flat[every].astype(np.float64)
     ok = return_mask(sub) & (sub[:, 2] > 0)
     if np.count_nonzero(ok) < 100:

@@ -161,6 +161,19 @@ _SAMPLE_STEP = 7
 _WORTH_SHARE = 0.6
 
 
+def _rough_intrinsics(frame: np.ndarray, cfg: PipelineConfig):
+    """Intrinsics of an organized frame fitted to every 61st pixel (the configured ones where
+    that fails): enough to place the crop, not the ones the pipeline uses."""
+    from cad.camera import Intrinsics
+
+    H, W = np.shape(frame)[:2]
+    est = fr.estimate_intrinsics(np.asarray(frame), step=61) if cfg.model.camera.from_frames \
+        else None
+    if est is None:
+        return intrinsics_for(cfg.model.camera, None)
+    return Intrinsics(W, H, *est)
+
+
 def _crop_plan(frames, T_bc, box, cfg: PipelineConfig, need: int,
                with_sparse: bool) -> _CropPlan | None:
     """The image crop the per-pixel stages can run on without changing their result, from
@@ -177,9 +190,9 @@ def _crop_plan(frames, T_bc, box, cfg: PipelineConfig, need: int,
     H, W = np.shape(frames[0])[:2]
     e = cfg.filters.edges
     pad = roi.image_pad_px + (e.dilation + 1 if e.enabled else 0)
-    # where the box lies in the image, with the intrinsics of the first frame alone (cheap)
-    crop = box_crop(*box, T_bc, intrinsics_for(cfg.model.camera, np.asarray(frames[0])),
-                    (H, W), pad)
+    # where the box lies in the image, with intrinsics fitted to a few pixels of the first
+    # frame (cheap; the crop is placed again below with the frames' own)
+    crop = box_crop(*box, T_bc, _rough_intrinsics(frames[0], cfg), (H, W), pad)
     if crop is None or crop.share > _WORTH_SHARE:
         return None
     sample = np.arange(0, H * W, _SAMPLE_STEP)
