@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from weldcorr.plan.prediction import Prediction
+from weldcorr.plan.prediction import FIT_MARGIN, Prediction
 from weldcorr.plan.sweep import SweepRow
 
 
@@ -32,7 +32,8 @@ def prediction_json(pred: Prediction) -> dict:
         "samples": plan.samples, "seed": plan.seed,
         "limits": {"max_uncertainty_mm": lim.max_uncertainty_mm,
                    "max_uncertainty_deg": lim.max_uncertainty_deg},
-        "accepted_share": pred.accepted_share, "in_view_share": pred.in_view_share,
+        "accepted_share": pred.accepted_share, "marginal_share": pred.marginal_share,
+        "in_view_share": pred.in_view_share,
         "sigma_mm_median": _num(mm), "sigma_mm_p90": _num(mm90),
         "sigma_deg_median": _num(deg), "sigma_deg_p90": _num(deg90),
         "nominal": pred.nominal.as_json(),
@@ -83,7 +84,8 @@ def prediction_lines(pred: Prediction) -> list[str]:
         f"over {plan.samples} poses within ±{plan.tolerance.shift_mm:g} mm / "
         f"±{plan.tolerance.yaw_deg:g} deg: {100 * pred.in_view_share:.0f} % wholly in view, "
         f"{100 * pred.accepted_share:.0f} % predicted accepted (1 sigma within "
-        f"{lim.max_uncertainty_mm:g} mm and {lim.max_uncertainty_deg:g} deg)",
+        f"{lim.max_uncertainty_mm:g} mm and {lim.max_uncertainty_deg:g} deg), of them "
+        f"{100 * pred.marginal_share:.0f} % marginal (within {FIT_MARGIN:g} times a limit)",
         f"predicted 1 sigma: median {_fmt(mm, '.3g')} mm / {_fmt(deg, '.3g')} deg, 90th "
         f"percentile {_fmt(mm90, '.3g')} mm / {_fmt(deg90, '.3g')} deg",
     ]

@@ -25,6 +25,10 @@ from weldcorr.registration.geometry import skew
 from weldcorr.registration.uncertainty import from_covariance
 
 _AXES = ("x", "y", "z")
+#: The pipeline's own sigma comes out up to about this many times plan's on the time-of-flight
+#: and stereo presets (the fit leaves out pixels the bound counts: docs/plan.md); a pose
+#: predicted acceptable within this factor of a gate limit is marginal.
+FIT_MARGIN = 1.3
 
 
 @dataclass(frozen=True)
@@ -97,6 +101,14 @@ class Prediction:
     @property
     def accepted_share(self) -> float:
         return float(np.mean([p.acceptable for p in self.poses]))
+
+    @property
+    def marginal_share(self) -> float:
+        """Share of the poses predicted acceptable but within ``FIT_MARGIN`` of a limit."""
+        lim = self.plan.limits
+        return float(np.mean([p.acceptable and (
+            p.sigma_mm * FIT_MARGIN > lim.max_uncertainty_mm
+            or p.sigma_deg * FIT_MARGIN > lim.max_uncertainty_deg) for p in self.poses]))
 
     @property
     def in_view_share(self) -> float:

@@ -84,6 +84,7 @@ class SweepRow:
 
         return {"distance_m": self.distance_m, "azimuth_deg": self.azimuth_deg,
                 "tilt_deg": self.tilt_deg, "accepted_share": p.accepted_share,
+                "marginal_share": p.marginal_share,
                 "in_view_share": p.in_view_share, "sigma_mm_median": num(mm),
                 "sigma_mm_p90": num(mm90), "sigma_deg_median": num(deg),
                 "sigma_deg_p90": num(deg90), "weak_direction": p.nominal.weak.name,

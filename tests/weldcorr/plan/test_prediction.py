@@ -136,3 +136,16 @@ def test_bad_inputs_are_input_errors(tmp_path):
         mounting_from_placement(0.7, 40, 95)
     with pytest.raises(InputError):
         _plan(samples=0)
+
+
+def test_marginal_poses_are_those_near_a_limit():
+    pred, _ = predict(_plan(samples=4))
+    worst_deg = max(p.sigma_deg for p in pred.poses)
+    worst_mm = max(p.sigma_mm for p in pred.poses)
+    # limits just above the worst pose: all acceptable, all within the fit's margin
+    tight, _ = predict(_plan(samples=4, limits=Limits(max_uncertainty_mm=worst_mm * 1.01,
+                                                       max_uncertainty_deg=worst_deg * 1.01)))
+    assert tight.accepted_share == 1.0 and tight.marginal_share > 0
+    loose, _ = predict(_plan(samples=4, limits=Limits(max_uncertainty_mm=worst_mm * 2,
+                                                       max_uncertainty_deg=worst_deg * 2)))
+    assert loose.accepted_share == 1.0 and loose.marginal_share == 0.0
