@@ -5,6 +5,8 @@ Criteria, per preset (written down before any acceptance run; ``criteria`` check
 
 1. ``local_in_target``: at least 95 % of the ±50 mm / ±15 deg scenes accepted in target;
 2. ``global_in_target``: at least 90 % of the ±150 mm / ±45 deg scenes accepted in target;
+   both over the scenes of parts held in all six directions (``cad.parts.WEAK_DIRECTIONS``
+   empty): the pipe, whose rotation about its axis no camera sees, counts in 3-6 only;
 3. ``outside_target``: no scene of those two sets accepted outside the target;
 4. ``above_2mm``: none accepted with a vertex more than 2 mm off;
 5. ``adversarial``: every missing, swapped or half-occluded part refused;
@@ -85,6 +87,16 @@ def _share(num: int, den: int) -> float | None:
     return num / den if den else None
 
 
+def held_counts(sel: list[dict]) -> dict:
+    """Over the rows whose part is held in all six directions (no ``WEAK_DIRECTIONS``): how
+    many, and how many accepted in target."""
+    from cad.parts import WEAK_DIRECTIONS
+
+    held = [r for r in sel if not WEAK_DIRECTIONS.get(r["part"], ())]
+    return {"held_scenes": len(held),
+            "held_accepted_in_target": sum(r["accepted"] and r["in_target"] for r in held)}
+
+
 def reachable_counts(sel: list[dict]) -> dict:
     """Over the rows plan predicts reachable: how many, and how many accepted in target."""
     reach = [r for r in sel if r.get("plan_acceptable")]
@@ -133,8 +145,11 @@ def criteria(summary: list[dict]) -> list[Criterion]:
             s = by.get((preset, set_name))
             if s is None or not s["scenes"]:
                 continue
-            v = s["accepted_in_target"] / s["scenes"]
-            out.append(Criterion(preset, name, v, f">= {share:.2f}", v >= share))
+            held = s.get("held_scenes", s["scenes"])
+            if held:
+                v = s.get("held_accepted_in_target", s["accepted_in_target"]) / held
+                out.append(Criterion(preset, name, v, f">= {share:.2f} of {held} held",
+                                     v >= share))
             reach = s.get("plan_reachable", 0)
             if reach:
                 v = s["reachable_in_target"] / reach
@@ -208,3 +223,51 @@ def print_reach(rows: list[dict]) -> None:
         print(f"{b['preset']:<17} {b['set']:<7} {lo:>5.2f}-{hi:<5.2f} {b['scenes']:>3} "
               f"{b['plan_reachable']:>10} {b['in_target']:>9} {b['reachable_in_target']:>12}")
 
+
+
+def check(summary: list[dict]) -> int:
+    """Print every criterion of ``summary``; 1 when one fails (naming them), else 0."""
+    checked = criteria(summary)
+    for c in checked:
+        print(c.line())
+    failed = [c for c in checked if not c.passed]
+    if failed:
+        print(f"acceptance: {len(failed)} of {len(checked)} criteria FAILED: "
+              + ", ".join(f"{c.preset} {c.name}" for c in failed))
+        return 1
+    print(f"acceptance: all {len(checked)} criteria hold")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The criteria over the rows of one or more ``results.json`` of ``bench.camera_bench``
+    (several: runs of the same seeds split by preset, joined), summarized again."""
+    import argparse
+    import json
+    from pathlib import Path
+
+    from bench.camera_bench import print_table, summarize
+
+    ap = argparse.ArgumentParser(description="Check the camera benchmark's acceptance criteria "
+                                 "on the rows of one or more results.json")
+    ap.add_argument("results", nargs="+", type=Path, help="results.json of bench.camera_bench")
+    args = ap.parse_args(argv)
+    rows: list[dict] = []
+    for path in args.results:
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            print(f"camera_acceptance: cannot read {path}: {exc}")
+            return 2
+        if not data.get("complete"):
+            print(f"camera_acceptance: {path} is from a run that did not finish")
+        rows += data.get("rows", [])
+    summary = summarize(rows)
+    print_table(summary)
+    print_agreement(summary)
+    print_reach(rows)
+    return check(summary)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -52,7 +52,8 @@ import numpy as np
 
 from bench.camera_acceptance import (
     agreement,
-    criteria,
+    check,
+    held_counts,
     plan_columns,
     print_agreement,
     print_reach,
@@ -241,6 +242,7 @@ def summarize(rows: list[dict]) -> list[dict]:
                 "covariance_results": len(d2),
                 "mahalanobis_d2_over_6": float(np.mean(d2)) / 6 if d2 else None,
                 **reachable_counts(sel),
+                **held_counts(sel),
                 "plan_agreement": agreement(sel) if set_name != "adversarial" else {},
             })
     return out
@@ -360,15 +362,7 @@ def main(argv: list[str] | None = None) -> int:
     print_reach(rows)
     print(f"wrote {out}")
     if args.check:
-        checked = criteria(summary)
-        for c in checked:
-            print(c.line())
-        failed = [c for c in checked if not c.passed]
-        if failed:
-            print(f"acceptance: {len(failed)} of {len(checked)} criteria FAILED: "
-                  + ", ".join(f"{c.preset} {c.name}" for c in failed))
-            return 1
-        print(f"acceptance: all {len(checked)} criteria hold")
+        return check(summary)
     return 0
 
 

@@ -149,3 +149,39 @@ def test_replan_recomputes_plans_columns_from_the_specs(tmp_path):
     for r in new:  # the flange seen by the default camera's kind: finite, within the gates
         assert r["plan_sigma_mm"] != 0.04 and 0 < r["plan_sigma_mm"] < 0.14
         assert r["plan_in_view"] and r["accepted"]  # the pipeline's columns are kept
+
+
+def test_a_weakly_held_part_counts_only_where_it_can_fail_closed():
+    from cad.parts import WEAK_DIRECTIONS
+
+    assert WEAK_DIRECTIONS["pipe"] and not WEAK_DIRECTIONS["bracket"]
+    rows = _good()
+    for i in (0, 1):  # two pipe scenes, refused as the pipe's axis is not held: right refusals
+        rows[i] = dict(_row("d415", "local", i, accepted=False, in_target=False), part="pipe")
+    s = next(x for x in summarize(rows) if x["set"] == "local")
+    assert (s["scenes"], s["held_scenes"], s["held_accepted_in_target"]) == (20, 18, 18)
+    assert "local_in_target" not in _failed(rows)
+    # a pipe accepted outside the target still fails
+    rows[0] = dict(_row("d415", "local", 0, in_target=False), part="pipe")
+    assert "outside_target" in _failed(rows)
+    # the same two refusals on a held part fail the share
+    rows = _good()
+    for i in (0, 1):
+        rows[i] = _row("d415", "local", i, accepted=False, in_target=False)
+    assert "local_in_target" in _failed(rows)
+
+
+def test_the_criteria_of_joined_result_files(tmp_path, capsys):
+    from bench.camera_acceptance import main as check_main
+
+    good, bad = _good("d415"), _good("d435")
+    bad[30] = _row("d435", "adversarial", 0, in_target=False, d2=None)  # a missing part accepted
+    for name, rows in (("a", good), ("b", bad)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "results.json").write_text(json.dumps(
+            {"complete": True, "rows": rows}))
+    assert check_main([str(tmp_path / "a" / "results.json")]) == 0
+    assert check_main([str(tmp_path / "a" / "results.json"),
+                       str(tmp_path / "b" / "results.json")]) == 1
+    assert "d435 adversarial" in capsys.readouterr().out
+    assert check_main([str(tmp_path / "missing.json")]) == 2
