@@ -38,7 +38,12 @@ import numpy as np
 from weldcorr.config.registration import Kernel, RaysConfig, SolverConfig
 from weldcorr.observation import RayPoints
 from weldcorr.registration import kernels
-from weldcorr.registration.geometry import cross_rows, translation, twist_to_matrix
+from weldcorr.registration.geometry import (
+    cross_rows,
+    radius_of_gyration,
+    translation,
+    twist_to_matrix,
+)
 from weldcorr.registration.surface import MeshSurface, clamped_step, held_projector, without_weak
 from weldcorr.sensor import SensorModel
 
@@ -212,6 +217,8 @@ class _Rays:
         self.centre = surface.centre
         self.max_cos = np.cos(np.radians(cfg.max_incidence_deg))
         self.stepped: np.ndarray | None = None  # beside a depth step, judged at the first pose
+        #: (J^T J, count) of the last ``normal_equations``' pairs with weight, unweighted
+        self.kernel_information: tuple[np.ndarray, float] | None = None
 
     def __len__(self) -> int:
         return len(self.rho)
@@ -271,6 +278,7 @@ class _Rays:
             grow = np.maximum(1.0, 1.0 + cfg.frame_floor * (s**2 - cfg.floor_from_frames))
             if (grow > 1.0).any():
                 M = J.T @ (Jw * grow[:, None])
+        self.kernel_information = J.T @ (J * (w > 0)[:, None]), float(np.count_nonzero(w))
         return J.T @ Jw, Jw.T @ r, h, w, M
 
 
@@ -363,6 +371,34 @@ def refine_along_rays(
     return T, it, converged
 
 
+def _without_weak_in_both(H: np.ndarray, g: np.ndarray, P: np.ndarray, weight: float,
+                          counted: tuple[np.ndarray, float] | None, min_information: float):
+    """``surface.without_weak`` for the ray step: a direction gets no step only where it is weak
+    both per unit weight (``H`` / ``weight``) and per pair (``counted``: J^T J of the pairs
+    with weight, and their count).
+
+    Per unit weight alone, a direction that a few faces hold at the pose the step starts from
+    looks weaker the farther off that pose is along it: rays beside those faces meet them where
+    the part is not, their band's spread grows with the pose error (1.3-1.6 mm on the 66-78
+    deg plate ends of a bracket seen by a 0.1 mm structured-light camera 0.33 mm off along
+    them), their weight falls by its square and the direction stays where the ICP put it.
+    Counted per pair, 279 of 16,526 pairs hold it there (a handful of points still does not):
+    the step moves along it and the band's spread falls to the camera's. What the step reports
+    for the uncertainty (``information_along_rays``) is still judged per unit weight."""
+    if counted is None:
+        return without_weak(H, g, P, weight, min_information)
+    rg = max(radius_of_gyration(P), 1e-6)
+    D = np.diag([1.0 / rg] * 3 + [1.0] * 3)
+    D_inv = np.diag([rg] * 3 + [1.0] * 3)
+    either = sum(D_inv @ held_projector(M, P, n, min_information) @ D
+                 for M, n in ((H, weight), counted))
+    lam, U = np.linalg.eigh(0.5 * (either + either.T))
+    held = U[:, lam > 1e-6]
+    proj = D @ held @ held.T @ D_inv
+    weak = np.eye(6) - proj
+    return proj.T @ H @ proj + weak.T @ weak * float(np.trace(H)), proj.T @ g
+
+
 def _iterate(rays: _Rays, T: np.ndarray, cfg: RaysConfig, solver: SolverConfig):
     """Gauss-Newton steps of the ray fit from T (base frame) on ``rays``: (T, iterations,
     converged, moving), ``moving`` when ``cfg.iterations`` ran out before the steps
@@ -384,7 +420,8 @@ def _iterate(rays: _Rays, T: np.ndarray, cfg: RaysConfig, solver: SolverConfig):
                       np.round(np.degrees(sd[:3]), 4), np.round(sd[3:] * 1e3, 4))
         # normalized by the total weight (not the count): with weights 1/sigma^2 the
         # eigenvalues are then mean squared normal components, as in the surface step
-        H, g = without_weak(H, g, h, float(w.sum()), cfg.min_information)
+        H, g = _without_weak_in_both(H, g, h, float(w.sum()), rays.kernel_information,
+                                     cfg.min_information)
         # Gauss-Newton on the pairs of this pose, re-paired at the next: a cost test across
         # poses would compare different pairings (rays that change faces at edges jump).
         delta = clamped_step(-np.linalg.solve(H + 1e-9 * np.trace(H) * np.eye(6), g))
