@@ -418,8 +418,10 @@ def observe(frames: Sequence[np.ndarray], T_base_camera: np.ndarray | None, regi
     box = (roi_bounds(np.stack([region.lo, region.hi]), flt.roi.margin_m) if flt.roi.enabled
            else None)
     n_input = int(np.prod(np.shape(frames[0])[:-1])) if len(frames) else 0
-    with timer.stage("crop"):  # the part's region in the image: the per-pixel stages' area
-        plan = _crop_plan(frames, T_bc, box, cfg, need, with_sparse)
+    t0 = time.perf_counter()  # the part's region in the image: the per-pixel stages' area
+    plan = _crop_plan(frames, T_bc, box, cfg, need, with_sparse)
+    if plan is not None:  # a stage only where it crops (placing it takes a few ms)
+        timer.ms["crop"] = (time.perf_counter() - t0) * 1e3
     crop = None if plan is None else plan.crop
     if crop is not None:
         frames = crop.frames(frames)

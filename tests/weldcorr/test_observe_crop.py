@@ -48,7 +48,7 @@ def test_crop_gives_the_same_observation(tmp_path, preset: str, part: str, frame
     scene = load_scene(write_scene(tmp_path / preset, part=part, C=C, n_frames=frames, seed=3,
                                    camera=preset, T_base_camera=T))
     cropped, full, timer = _observations(scene, margin_m)
-    assert "crop" in timer.ms
+    assert "crop" in timer.ms  # timed where it crops
     frame = np.asarray(cropped.frame)
     assert frame.shape == np.shape(scene.frames[0])
     assert np.isnan(frame[..., 2]).mean() > np.isnan(np.asarray(full.frame)[..., 2]).mean(), \
