@@ -24,9 +24,10 @@ beside a depth step (``beside_step``, when the caller passes what the camera saw
 and with those neighbours' pixel rays where the part puts their ends) are left out: their
 returns may mix in the far side. The step is Gauss-Newton on the pairs of
 the current pose, re-paired at every pose, with the guards of the closest-point refinement
-(clamped steps, weakly held directions frozen). The information it reports for the
-uncertainty (``information_along_rays``) leaves the frozen directions out, so that a direction
-this step did not fit is never reported as held by these points.
+(clamped steps; a direction weak both per unit weight and per pair is frozen:
+``_without_weak_in_both``). The information it reports for the uncertainty
+(``information_along_rays``) leaves out every direction weak per unit weight, so that a
+direction this step did not fit is never reported as held by these points.
 """
 
 from __future__ import annotations
