@@ -3,13 +3,15 @@
 The median of the frames, jump edges removed, into the base frame, the region of interest,
 the camera's sensor model measured there (``weldcorr.sensor``), the support plane, then
 (for the ray refinement) the measured points on their pixels' rays,
-and the scene filters: voxel grid, outliers, MLS, clusters. Every stage is timed.
+and the scene filters: voxel grid, outliers, MLS, clusters. Every stage is timed. The per-pixel
+stages run on the region's rectangle of the image where that saves work
+(``weldcorr.observe_crop``), and the registration gets at most the point budgets
+(``weldcorr.observe_budget``).
 """
 
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -20,14 +22,16 @@ import numpy as np
 from weldcorr import frames as fr
 from weldcorr.config.pipeline import PipelineConfig
 from weldcorr.filters.clusters import keep_touching_clusters
-from weldcorr.filters.edges import ray_angle_pairs, ray_angles, remove_jump_edges
-from weldcorr.filters.image_crop import ImageCrop, box_crop
+from weldcorr.filters.edges import remove_jump_edges
+from weldcorr.filters.image_crop import ImageCrop
 from weldcorr.filters.mls import mls_smooth
 from weldcorr.filters.outliers import remove_statistical_outliers
 from weldcorr.filters.plane import Plane, find_support_plane, plane_mask
-from weldcorr.filters.roi import box_mask, camera_box, roi_bounds
+from weldcorr.filters.roi import roi_bounds
 from weldcorr.filters.voxel import voxel_downsample
 from weldcorr.observation import Observation, RayPoints
+from weldcorr.observe_budget import pixel_stride, within_budget
+from weldcorr.observe_crop import CropPlan, crop_plan, in_base
 from weldcorr.part_model import intrinsics_for
 from weldcorr.rigid import transform_points
 from weldcorr.sensor import SensorModel, measure
@@ -85,30 +89,6 @@ class PartRegion:
         return centre + u * float(np.min((self.vertices - centre) @ u))
 
 
-def _in_base(frame: np.ndarray, box, T_bc: np.ndarray | None,
-             candidates: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Finite points of a frame (camera coordinates with ``T_bc``, else base) in the base
-    frame, inside the ROI ``box`` (lo, hi; base frame) when one is given, and their indices
-    in the flattened frame; only among the flat indices ``candidates`` when given."""
-    pts = np.asarray(frame).reshape(-1, 3)
-    pre = box is not None and T_bc is not None  # cheap pre-crop before the transform
-    if candidates is None:  # every pixel: no copy of the whole frame for the pre-crop
-        idx = (np.flatnonzero(box_mask(pts, *camera_box(*box, T_bc))) if pre
-               else np.arange(len(pts)))
-    else:
-        idx = np.asarray(candidates, dtype=np.intp)
-        if pre:
-            idx = idx[box_mask(pts[idx], *camera_box(*box, T_bc))]
-    idx = idx[fr.return_mask(pts[idx])]  # NaN / inf / the all-zero point: no return
-    out = pts[idx].astype(np.float64)
-    if T_bc is not None:
-        out = transform_points(T_bc, out)
-    if box is not None:
-        inside = box_mask(out, *box)
-        out, idx = out[inside], idx[inside]
-    return out, idx
-
-
 @dataclass
 class _Combined:
     """The frames combined into one (``median``), and for the ray step the frame that also
@@ -142,94 +122,7 @@ def _combine(frames, cfg: PipelineConfig, with_sparse: bool, need: int) -> _Comb
     return _Combined(median, combined, few)
 
 
-@dataclass(frozen=True)
-class _CropPlan:
-    """Where the per-pixel stages run (``crop`` of the image), with what the whole frame
-    decides for them: the intrinsics and the jump-edge test's median ray angles (of the median
-    and of the sparse frame)."""
-
-    crop: ImageCrop
-    intrinsics: object
-    angles: dict[tuple[int, int], float]
-    sparse_angles: dict[tuple[int, int], float] | None
-
-
-#: every this many pixels of the whole image the crop plan combines the frames (the pixels
-#: ``weldcorr.frames.estimate_intrinsics`` reads)
-_SAMPLE_STEP = 7
-#: a crop of more than this share of the image is not worth its plan: the whole image is used
-_WORTH_SHARE = 0.6
-
-
-def _rough_intrinsics(frame: np.ndarray, cfg: PipelineConfig):
-    """Intrinsics of an organized frame fitted to every 61st pixel (the configured ones where
-    that fails): enough to place the crop, not the ones the pipeline uses."""
-    from cad.camera import Intrinsics
-
-    H, W = np.shape(frame)[:2]
-    est = fr.estimate_intrinsics(np.asarray(frame), step=61) if cfg.model.camera.from_frames \
-        else None
-    if est is None:
-        return intrinsics_for(cfg.model.camera, None)
-    return Intrinsics(W, H, *est)
-
-
-def _crop_plan(frames, T_bc, box, cfg: PipelineConfig, need: int,
-               with_sparse: bool) -> _CropPlan | None:
-    """The image crop the per-pixel stages can run on without changing their result, from
-    the frames combined on a sparse set of pixels only; None: the whole image (the box does
-    not project, unorganized frames, no calibration or ROI, or a point of the box found
-    outside the crop)."""
-    roi = cfg.filters.roi
-    if not roi.image_crop or T_bc is None or box is None:
-        return None
-    if not all(fr.is_organized(np.asarray(f)) for f in frames):
-        return None
-    if len({np.shape(f) for f in frames}) != 1:
-        return None
-    H, W = np.shape(frames[0])[:2]
-    e = cfg.filters.edges
-    pad = roi.image_pad_px + (e.dilation + 1 if e.enabled else 0)
-    # where the box lies in the image, with intrinsics fitted to a few pixels of the first
-    # frame (cheap; the crop is placed again below with the frames' own)
-    crop = box_crop(*box, T_bc, _rough_intrinsics(frames[0], cfg), (H, W), pad)
-    if crop is None or crop.share > _WORTH_SHARE:
-        return None
-    sample = np.arange(0, H * W, _SAMPLE_STEP)
-    pairs = ray_angle_pairs((H, W), e.connectivity) if e.enabled else {}
-    keys = list(pairs)
-    idx = np.concatenate([sample] + [np.concatenate(pairs[k]) for k in keys])
-    med = fr.median_at(frames, idx, need)
-    canvas = np.full((H * W, 3), np.nan, dtype=np.float32)  # the median at the sample pixels
-    canvas[sample] = med[:len(sample)]
-    intrinsics = intrinsics_for(cfg.model.camera, canvas.reshape(H, W, 3))
-    del canvas
-    crop = box_crop(*box, T_bc, intrinsics, (H, W), pad)  # with the frames' intrinsics
-    if crop is None or crop.share > _WORTH_SHARE:
-        return None
-    pts, inside = _in_base(med[:len(sample)], box, T_bc)
-    if len(inside) and not crop.contains(sample[inside]).all():
-        log.warning("image crop: a point of the region lies outside its projection (do the "
-                    "intrinsics fit the frames?); the whole image is used")
-        return None
-
-    def angles(values: np.ndarray) -> dict[tuple[int, int], float]:
-        out, at = {}, len(sample)
-        for k in keys:
-            n = len(pairs[k][0])
-            out[k] = (values[at:at + n], values[at + n:at + 2 * n])
-            at += 2 * n
-        return ray_angles(out)
-
-    sparse_angles = None
-    if with_sparse and e.enabled:
-        sparse_angles = angles(fr.median_at(frames, idx, cfg.frames.ray_min_frames))
-    log.debug("image crop rows %d:%d, columns %d:%d (%.1f %% of the image)", crop.r0,
-              crop.r1, crop.c0, crop.c1, 100 * crop.share)
-    return _CropPlan(crop, intrinsics, angles(med), sparse_angles)
-
-
-def _edges(c: _Combined, cfg: PipelineConfig, plan: _CropPlan | None = None) -> _Combined:
+def _edges(c: _Combined, cfg: PipelineConfig, plan: CropPlan | None = None) -> _Combined:
     """Jump edges removed from the median (and the sparse frame, judged with its neighbours
     of fewer returns too); on a crop with the whole frame's ray angles (``plan``)."""
     e = cfg.filters.edges
@@ -251,47 +144,17 @@ def _support_plane(pts: np.ndarray, region: PartRegion, cfg: PipelineConfig) -> 
         part_point=(region.lo + region.hi) / 2)
 
 
-def _strides() -> Iterator[tuple[int, int]]:
-    """Pixel strides (rows, columns), fewest pixels dropped first: 1 x 2, 2 x 2, 2 x 3, ..."""
-    kr, kc = 1, 2
-    while True:
-        yield kr, kc
-        kr, kc = (kc, kc) if kr < kc else (kr, kc + 1)
-
-
-def _pixel_stride(parts: list[tuple[np.ndarray, np.ndarray]], width: int,
-                  crop: ImageCrop | None, budget: int) -> tuple[list, float]:
-    """The pixels of ``parts`` ((frame, flat pixel indices of a ``width``-wide image or crop)
-    each) on every kc-th column of every kr-th row of the whole image, the finest stride that
-    leaves at most ``budget`` (0: no budget), and the points' spacing in pixels, sqrt(kr kc)
-    (1: all kept): a correlated patch holds 1 / (kr kc) of its pixels."""
-    n = sum(len(px) for _, px in parts)
-    if budget <= 0 or n <= budget:
-        return parts, 1.0
-    r0, c0 = (0, 0) if crop is None else (crop.r0, crop.c0)
-    rc = [np.divmod(np.asarray(px, dtype=np.intp), width) for _, px in parts]
-    for kr, kc in _strides():
-        if kr * kc * budget < n:  # cannot fit
-            continue
-        keep = [((r + r0) % kr == 0) & ((cc + c0) % kc == 0) for r, cc in rc]
-        if sum(int(m.sum()) for m in keep) <= budget:
-            break
-    log.info("ray points: %d over the budget of %d, every %d-th pixel of every %d-th row "
-             "kept", n, budget, kc, kr)
-    return [(f, px[m]) for (f, px), m in zip(parts, keep, strict=True)], math.sqrt(kr * kc)
-
-
 def _ray_points(frames, c: _Combined, pixels, box, plane, T_bc, intrinsics,
                 cfg: PipelineConfig, crop: ImageCrop | None = None) -> tuple[RayPoints, float]:
     """The mean of the frames consistent with each pixel's median (and how many frames each
     averages), the pixels' 4-neighbours and their rays, base frame; within the point budget,
-    on a pixel stride (and the points' spacing in pixels: ``_pixel_stride``)."""
+    on a pixel stride (and the points' spacing in pixels: ``observe_budget.pixel_stride``)."""
     parts = [(c.median, pixels)]
     if c.sparse is not None:  # in the ROI and off the table, like the others
-        extra_pts, extra = _in_base(c.sparse, box, T_bc, c.few)
+        extra_pts, extra = in_base(c.sparse, box, T_bc, c.few)
         extra = extra[plane_mask(extra_pts, plane, cfg.filters.plane.distance_m)]
         parts.append((c.sparse, extra))
-    parts, stride = _pixel_stride(parts, np.shape(frames[0])[1], crop,
+    parts, stride = pixel_stride(parts, np.shape(frames[0])[1], crop,
                                   cfg.filters.budget.ray_points)
     n_dense = len(parts[0][1])
     means = [fr.consistent_mean(frames, f, cfg.frames.consistency_m, px, return_counts=True)
@@ -313,25 +176,6 @@ def _ray_points(frames, c: _Combined, pixels, box, plane, T_bc, intrinsics,
     return RayPoints(measured, returns, neighbours, neighbour_dirs), stride
 
 
-def _within_budget(raw: np.ndarray, pts: np.ndarray, voxel_m: float, budget: int
-                   ) -> tuple[np.ndarray, float]:
-    """``pts`` (the voxel grid of ``raw`` at ``voxel_m``; 0: none) when it holds at most
-    ``budget`` points (0: no budget), else the voxel grid of ``raw`` coarse enough to: (points,
-    the grid's voxel, metres)."""
-    if budget <= 0 or len(pts) <= budget:
-        return pts, voxel_m
-    n, size = len(pts), voxel_m if voxel_m > 0 else 1e-3
-    for _ in range(8):  # a surface's voxel count falls with the voxel's area
-        size *= max(math.sqrt(n / budget), 1.0) * 1.02
-        pts = voxel_downsample(raw, size)
-        n = len(pts)
-        if n <= budget:
-            break
-    log.info("scene: %d points over the budget of %d; voxel grid of %.2f mm, %d points",
-             len(raw), budget, size * 1e3, n)
-    return pts, size
-
-
 def _filtered(pts: np.ndarray, region: PartRegion, cfg: PipelineConfig,
               timer: StageTimer) -> tuple[np.ndarray, np.ndarray, float]:
     """The scene filters after the plane: (filtered points, the points before MLS, the voxel
@@ -345,7 +189,7 @@ def _filtered(pts: np.ndarray, region: PartRegion, cfg: PipelineConfig,
         voxel_m = flt.voxel.size_m
     if flt.budget.scene_points and len(pts) > flt.budget.scene_points:
         with timer.stage("budget"):
-            pts, voxel_m = _within_budget(raw, pts, voxel_m, flt.budget.scene_points)
+            pts, voxel_m = within_budget(raw, pts, voxel_m, flt.budget.scene_points)
     if flt.outliers.enabled:
         with timer.stage("outliers"):
             pts = remove_statistical_outliers(pts, flt.outliers.nb_neighbors,
@@ -419,7 +263,7 @@ def observe(frames: Sequence[np.ndarray], T_base_camera: np.ndarray | None, regi
            else None)
     n_input = int(np.prod(np.shape(frames[0])[:-1])) if len(frames) else 0
     t0 = time.perf_counter()  # the part's region in the image: the per-pixel stages' area
-    plan = _crop_plan(frames, T_bc, box, cfg, need, with_sparse)
+    plan = crop_plan(frames, T_bc, box, cfg, need, with_sparse)
     if plan is not None:  # a stage only where it crops (placing it takes a few ms)
         timer.ms["crop"] = (time.perf_counter() - t0) * 1e3
     crop = None if plan is None else plan.crop
@@ -433,7 +277,7 @@ def observe(frames: Sequence[np.ndarray], T_base_camera: np.ndarray | None, regi
     intrinsics = (plan.intrinsics if plan is not None else
                   intrinsics_for(cfg.model.camera, c.median if T_bc is not None else None))
     with timer.stage("to_base"):  # camera -> base frame, cropped early to the part's box
-        pts, pixels = _in_base(c.median, box, T_bc)
+        pts, pixels = in_base(c.median, box, T_bc)
     sensor = SensorModel.prior(cfg.sensor)
     if cfg.sensor.measure and T_bc is not None and np.ndim(c.median) == 3 and len(pixels):
         with timer.stage("sensor"):

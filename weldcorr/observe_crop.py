@@ -1,0 +1,136 @@
+"""The image crop of ``observe``: where in the image the per-pixel stages run.
+
+``crop_plan`` projects the region of interest into the image (``weldcorr.filters.image_crop``)
+and decides, from the frames combined on a sparse set of pixels only, what the whole frame
+decides for those stages (the intrinsics, the jump-edge test's ray angles), so that the crop
+gives the same points as the whole image. ``in_base``: a frame's points in the region, base
+frame, with their pixels.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from weldcorr import frames as fr
+from weldcorr.config.pipeline import PipelineConfig
+from weldcorr.filters.edges import ray_angle_pairs, ray_angles
+from weldcorr.filters.image_crop import ImageCrop, box_crop
+from weldcorr.filters.roi import box_mask, camera_box
+from weldcorr.part_model import intrinsics_for
+from weldcorr.rigid import transform_points
+
+log = logging.getLogger("weldcorr.observe")
+
+
+def in_base(frame: np.ndarray, box, T_bc: np.ndarray | None,
+            candidates: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Finite points of a frame (camera coordinates with ``T_bc``, else base) in the base
+    frame, inside the ROI ``box`` (lo, hi; base frame) when one is given, and their indices
+    in the flattened frame; only among the flat indices ``candidates`` when given."""
+    pts = np.asarray(frame).reshape(-1, 3)
+    pre = box is not None and T_bc is not None  # cheap pre-crop before the transform
+    if candidates is None:  # every pixel: no copy of the whole frame for the pre-crop
+        idx = (np.flatnonzero(box_mask(pts, *camera_box(*box, T_bc))) if pre
+               else np.arange(len(pts)))
+    else:
+        idx = np.asarray(candidates, dtype=np.intp)
+        if pre:
+            idx = idx[box_mask(pts[idx], *camera_box(*box, T_bc))]
+    idx = idx[fr.return_mask(pts[idx])]  # NaN / inf / the all-zero point: no return
+    out = pts[idx].astype(np.float64)
+    if T_bc is not None:
+        out = transform_points(T_bc, out)
+    if box is not None:
+        inside = box_mask(out, *box)
+        out, idx = out[inside], idx[inside]
+    return out, idx
+
+
+@dataclass(frozen=True)
+class CropPlan:
+    """Where the per-pixel stages run (``crop`` of the image), with what the whole frame
+    decides for them: the intrinsics and the jump-edge test's median ray angles (of the median
+    and of the sparse frame)."""
+
+    crop: ImageCrop
+    intrinsics: object
+    angles: dict[tuple[int, int], float]
+    sparse_angles: dict[tuple[int, int], float] | None
+
+
+#: every this many pixels of the whole image the crop plan combines the frames (the pixels
+#: ``weldcorr.frames.estimate_intrinsics`` reads)
+_SAMPLE_STEP = 7
+#: a crop of more than this share of the image is not worth its plan: the whole image is used
+_WORTH_SHARE = 0.6
+
+
+def rough_intrinsics(frame: np.ndarray, cfg: PipelineConfig):
+    """Intrinsics of an organized frame fitted to every 61st pixel (the configured ones where
+    that fails): enough to place the crop, not the ones the pipeline uses."""
+    from cad.camera import Intrinsics
+
+    H, W = np.shape(frame)[:2]
+    est = fr.estimate_intrinsics(np.asarray(frame), step=61) if cfg.model.camera.from_frames \
+        else None
+    if est is None:
+        return intrinsics_for(cfg.model.camera, None)
+    return Intrinsics(W, H, *est)
+
+
+def crop_plan(frames, T_bc, box, cfg: PipelineConfig, need: int,
+              with_sparse: bool) -> CropPlan | None:
+    """The image crop the per-pixel stages can run on without changing their result, from
+    the frames combined on a sparse set of pixels only; None: the whole image (the box does
+    not project, unorganized frames, no calibration or ROI, or a point of the box found
+    outside the crop)."""
+    roi = cfg.filters.roi
+    if not roi.image_crop or T_bc is None or box is None:
+        return None
+    if not all(fr.is_organized(np.asarray(f)) for f in frames):
+        return None
+    if len({np.shape(f) for f in frames}) != 1:
+        return None
+    H, W = np.shape(frames[0])[:2]
+    e = cfg.filters.edges
+    pad = roi.image_pad_px + (e.dilation + 1 if e.enabled else 0)
+    # where the box lies in the image, with intrinsics fitted to a few pixels of the first
+    # frame (cheap; the crop is placed again below with the frames' own)
+    crop = box_crop(*box, T_bc, rough_intrinsics(frames[0], cfg), (H, W), pad)
+    if crop is None or crop.share > _WORTH_SHARE:
+        return None
+    sample = np.arange(0, H * W, _SAMPLE_STEP)
+    pairs = ray_angle_pairs((H, W), e.connectivity) if e.enabled else {}
+    keys = list(pairs)
+    idx = np.concatenate([sample] + [np.concatenate(pairs[k]) for k in keys])
+    med = fr.median_at(frames, idx, need)
+    canvas = np.full((H * W, 3), np.nan, dtype=np.float32)  # the median at the sample pixels
+    canvas[sample] = med[:len(sample)]
+    intrinsics = intrinsics_for(cfg.model.camera, canvas.reshape(H, W, 3))
+    del canvas
+    crop = box_crop(*box, T_bc, intrinsics, (H, W), pad)  # with the frames' intrinsics
+    if crop is None or crop.share > _WORTH_SHARE:
+        return None
+    pts, inside = in_base(med[:len(sample)], box, T_bc)
+    if len(inside) and not crop.contains(sample[inside]).all():
+        log.warning("image crop: a point of the region lies outside its projection (do the "
+                    "intrinsics fit the frames?); the whole image is used")
+        return None
+
+    def angles(values: np.ndarray) -> dict[tuple[int, int], float]:
+        out, at = {}, len(sample)
+        for k in keys:
+            n = len(pairs[k][0])
+            out[k] = (values[at:at + n], values[at + n:at + 2 * n])
+            at += 2 * n
+        return ray_angles(out)
+
+    sparse_angles = None
+    if with_sparse and e.enabled:
+        sparse_angles = angles(fr.median_at(frames, idx, cfg.frames.ray_min_frames))
+    log.debug("image crop rows %d:%d, columns %d:%d (%.1f %% of the image)", crop.r0,
+              crop.r1, crop.c0, crop.c1, 100 * crop.share)
+    return CropPlan(crop, intrinsics, angles(med), sparse_angles)
