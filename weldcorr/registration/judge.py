@@ -16,7 +16,7 @@ from weldcorr.neighbours import NearestIndex
 from weldcorr.registration.geometry import transform
 from weldcorr.registration.native import LocalFit
 from weldcorr.registration.peak import probe_fit, probe_tolerance_m
-from weldcorr.registration.polish import Polished, Problem
+from weldcorr.registration.polish import Polished, Problem, _fresh_samples
 from weldcorr.registration.quality import (
     constraint_of_fit,
     fitness_rmse,
@@ -87,6 +87,23 @@ def _peak(T, P, seen_inliers, tree: NearestIndex, constraint: Constraint,
     return dataclasses.replace(peak, hidden=int(np.count_nonzero(~keep)))
 
 
+def _least(c: Constraint) -> float:
+    """The least eigenvalue of a constraint (-1 where unknown)."""
+    values = np.asarray(c.eigenvalues, dtype=float)
+    return float(values.min()) if len(values) == 6 and np.isfinite(values).all() else -1.0
+
+
+def _fresh_constraint(T: np.ndarray, tree: NearestIndex, pb: Problem) -> Constraint:
+    """The constraint on samples drawn afresh for the part at T: the samples visible at the
+    nominal pose miss a face the correction turns into view (a time-of-flight tframe turned
+    14 deg: its end plate at 74-77 deg holds 283 of the ray fit's pairs, 0 of the samples)."""
+    qc = pb.cfg.quality
+    P, N = _fresh_samples(pb, T)
+    facing = _counted(P, N, T, pb.viewpoint)
+    _, _, inliers, _ = fitness_rmse(P[facing], N[facing], tree, T, qc.fitness_tolerance_m)
+    return constraint_of_fit(P[facing], N[facing], T, inliers, qc.weak_constraint)
+
+
 def finish(done: Polished, tree: NearestIndex, pb: Problem, method: str, used_global: bool,
            timings: dict[str, float]) -> RegistrationResult:
     """The result of a fit with every figure the gates read."""
@@ -105,6 +122,8 @@ def finish(done: Polished, tree: NearestIndex, pb: Problem, method: str, used_gl
     facing = _counted(P, N, T, pb.viewpoint)
     _, _, inliers, _ = fitness_rmse(P[facing], N[facing], tree, T, qc.fitness_tolerance_m)
     constraint = constraint_of_fit(P[facing], N[facing], T, inliers, qc.weak_constraint)
+    if constraint.weak and pb.resample is not None:
+        constraint = max(constraint, _fresh_constraint(T, tree, pb), key=_least)
     peak = _peak(T, P[seen], seen_inliers, tree, constraint, pb)
     timings = dict(timings, quality=(time.perf_counter() - t0) * 1e3)
     return RegistrationResult(T, fitness, rmse, constraint, method, fit.iterations, used_global,
