@@ -79,13 +79,15 @@ def pose_information(part: trimesh.Trimesh, T_base_camera: np.ndarray,
     centre = np.asarray(part.vertices, dtype=float).mean(axis=0)
     h = T[:3, 3] + t[:, None] * d - centre
     J = np.hstack([np.cross(h, n), n])
-    return PoseInformation(_covariance(J.T @ (J * w[:, None])), centre,
+    return PoseInformation(covariance_of(J.T @ (J * w[:, None])), centre,
                            int(np.count_nonzero(w)))
 
 
-def _covariance(H: np.ndarray) -> np.ndarray:
-    """inv(H) on the directions H holds; a coordinate with a part in a direction it does not
-    hold (eigenvalue below 1e-9 of the trace: nothing the camera sees moves) gets inf."""
+def covariance_of(H: np.ndarray) -> np.ndarray:
+    """inv(H) (H symmetrized) on the directions H holds; a coordinate with a part in a
+    direction it does not hold (eigenvalue below 1e-9 of the trace: nothing the camera sees
+    moves) gets inf. Also ``weldcorr plan``'s."""
+    H = 0.5 * (np.asarray(H, dtype=float) + np.asarray(H, dtype=float).T)
     lam, U = np.linalg.eigh(H)
     held = lam > 1e-9 * max(float(np.trace(H)), 1e-300)
     cov = (U[:, held] / lam[held]) @ U[:, held].T

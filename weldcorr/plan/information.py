@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
+from cad.placement import covariance_of
 from weldcorr.plan.inputs import Limits, SensorSpec
 from weldcorr.sensor import inflation_factor
 
@@ -63,19 +64,6 @@ class PixelInformation:
         """The predicted 6x6 covariance: inf in the rows and columns of coordinates that a
         direction the pixels do not hold moves."""
         return covariance_of(self.H) * self.inflation
-
-
-def covariance_of(H: np.ndarray) -> np.ndarray:
-    """inv(H) on the directions H holds (eigenvalue above 1e-9 of the trace); a coordinate
-    with a part in a direction it does not hold gets inf."""
-    H = 0.5 * (np.asarray(H, dtype=float) + np.asarray(H, dtype=float).T)
-    lam, U = np.linalg.eigh(H)
-    held = lam > 1e-9 * max(float(np.trace(H)), 1e-300)
-    cov = (U[:, held] / lam[held]) @ U[:, held].T
-    free = np.sum(U[:, ~held] ** 2, axis=1) > 1e-6
-    cov[free, :] = np.inf
-    cov[:, free] = np.inf
-    return cov
 
 
 def part_in_view(vertices_m: np.ndarray, T_base_camera: np.ndarray, intrinsics) -> bool:
