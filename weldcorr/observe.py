@@ -34,7 +34,7 @@ from weldcorr.observe_budget import pixel_stride, within_budget
 from weldcorr.observe_crop import CropPlan, crop_plan, in_base
 from weldcorr.part_model import intrinsics_for
 from weldcorr.rigid import transform_points
-from weldcorr.sensor import SensorModel, measure
+from weldcorr.sensor import SensorModel, central_window, measure
 
 log = logging.getLogger(__name__)
 
@@ -220,8 +220,9 @@ def _sensor(frames, median: np.ndarray, pixels: np.ndarray,
     usable = np.zeros((r1 - r0, c1 - c0), dtype=bool)
     usable[rows - r0, cols - c0] = True
     usable &= np.isfinite(np.asarray(median)[r0:r1, c0:c1, 2])
-    Z = np.stack([np.asarray(f)[r0:r1, c0:c1, 2] for f in frames]).astype(np.float64)
-    model = measure(Z, usable, cfg.sensor)
+    rs, cs = central_window(usable, cfg.sensor.max_pixels)  # only those pixels copied
+    Z = np.stack([np.asarray(f)[r0:r1, c0:c1, 2][rs, cs] for f in frames]).astype(np.float64)
+    model = measure(Z, usable[rs, cs], cfg.sensor, windowed=True)
     if model is not None:
         log.info("sensor: noise %.3f mm, correlation %.2f px, static share %s, inflation "
                  "%.2f (%d pixels)", model.noise_m * 1e3, model.correlation_px,

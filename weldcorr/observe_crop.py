@@ -20,7 +20,6 @@ from weldcorr.filters.edges import ray_angle_pairs, ray_angles
 from weldcorr.filters.image_crop import ImageCrop, box_crop
 from weldcorr.filters.roi import box_mask, camera_box
 from weldcorr.part_model import intrinsics_for
-from weldcorr.rigid import transform_points
 
 log = logging.getLogger("weldcorr.observe")
 
@@ -39,14 +38,38 @@ def in_base(frame: np.ndarray, box, T_bc: np.ndarray | None,
         idx = np.asarray(candidates, dtype=np.intp)
         if pre:
             idx = idx[box_mask(pts[idx], *camera_box(*box, T_bc))]
-    idx = idx[fr.return_mask(pts[idx])]  # NaN / inf / the all-zero point: no return
-    out = pts[idx].astype(np.float64)
-    if T_bc is not None:
-        out = transform_points(T_bc, out)
-    if box is not None:
-        inside = box_mask(out, *box)
-        out, idx = out[inside], idx[inside]
-    return out, idx
+    sub = pts[idx]  # one gather of the candidates
+    ok = fr.return_mask(sub)  # NaN / inf / the all-zero point: no return
+    if not ok.all():  # the camera box has already dropped most pixels without a return
+        sub, idx = sub[ok], idx[ok]
+    if T_bc is None:
+        out = sub.astype(np.float64)
+        if box is not None:
+            inside = box_mask(out, *box)
+            out, idx = out[inside], idx[inside]
+        return out, idx
+    cols = _base_columns(T_bc, sub)
+    if box is None:
+        return np.stack(cols, axis=1), idx
+    inside = np.ones(len(idx), dtype=bool)  # box_mask, on the contiguous columns
+    for k, col in enumerate(cols):
+        inside &= (col >= box[0][k]) & (col <= box[1][k])
+    return np.stack([col[inside] for col in cols], axis=1), idx[inside]
+
+
+def _base_columns(T: np.ndarray, pts: np.ndarray) -> list[np.ndarray]:
+    """``rigid.transform_points(T, pts)`` as three contiguous float64 columns: the same
+    arithmetic in the same order (so the same bits), without the strided (N, 3) passes."""
+    x, y, z = (np.ascontiguousarray(pts[:, i]) for i in range(3))
+    tmp = np.empty(len(pts), dtype=np.float64)
+    cols = []
+    for i in range(3):  # ((x T0 + y T1) + z T2) + T3, each product in float64
+        col = np.multiply(x, T[i, 0], dtype=np.float64)
+        col += np.multiply(y, T[i, 1], out=tmp, dtype=np.float64)
+        col += np.multiply(z, T[i, 2], out=tmp, dtype=np.float64)
+        col += T[i, 3]
+        cols.append(col)
+    return cols
 
 
 @dataclass(frozen=True)

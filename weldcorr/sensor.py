@@ -240,25 +240,28 @@ def _kernel(rho: np.ndarray, window_px: int) -> int:
     return int(np.argmin(((table - rho) ** 2).sum(axis=1)))
 
 
-def _central(Z: np.ndarray, usable: np.ndarray, max_pixels: int
-             ) -> tuple[np.ndarray, np.ndarray]:
-    """The central part of the frames (same aspect) with at most ``max_pixels`` usable ones:
-    the autocorrelation needs whole neighbourhoods, not a thinned grid."""
+def central_window(usable: np.ndarray, max_pixels: int) -> tuple[slice, slice]:
+    """(rows, columns) of the central part of the (H, W) ``usable`` pixels (same aspect) with
+    at most ``max_pixels`` usable ones (all of them where there are no more): the
+    autocorrelation needs whole neighbourhoods, not a thinned grid."""
     count = int(np.count_nonzero(usable))
     if count <= max_pixels:
-        return Z, usable
+        return slice(None), slice(None)
     rows, cols = np.nonzero(usable)
     r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
     scale = math.sqrt(max_pixels / count)
     h, w = max(int((r1 - r0) * scale), 1), max(int((c1 - c0) * scale), 1)
     rs, cs = (r0 + r1 - h) // 2, (c0 + c1 - w) // 2
-    return Z[:, rs:rs + h, cs:cs + w], usable[rs:rs + h, cs:cs + w]
+    return slice(rs, rs + h), slice(cs, cs + w)
 
 
-def measure(frames_z: np.ndarray, usable: np.ndarray, cfg: SensorConfig) -> SensorModel | None:
+def measure(frames_z: np.ndarray, usable: np.ndarray, cfg: SensorConfig,
+            windowed: bool = False) -> SensorModel | None:
     """The sensor model of a capture: ``frames_z`` (n, H, W) each frame's depth (camera z,
     metres; NaN or <= 0: no return), ``usable`` (H, W) the pixels to measure on (the part's
-    region, edges removed). None where fewer than ``cfg.min_pixels`` residuals remain."""
+    region, edges removed). None where fewer than ``cfg.min_pixels`` residuals remain.
+    ``windowed``: both are already ``central_window``'s part (the caller cut it before
+    copying the frames)."""
     Z = np.asarray(frames_z, dtype=float)
     if Z.ndim == 2:
         Z = Z[None]
@@ -266,7 +269,9 @@ def measure(frames_z: np.ndarray, usable: np.ndarray, cfg: SensorConfig) -> Sens
     if Z.shape[1:] != usable.shape:
         raise InputError(f"sensor model: frames {Z.shape[1:]} and usable pixels "
                          f"{usable.shape} differ in shape")
-    Z, usable = _central(Z, usable, cfg.max_pixels)
+    if not windowed:
+        rows, cols = central_window(usable, cfg.max_pixels)
+        Z, usable = Z[:, rows, cols], usable[rows, cols]
     n, w = len(Z), cfg.window_px
     ok = usable & (np.isfinite(Z) & (Z > 0)).all(axis=0)
     if np.count_nonzero(ok) < cfg.min_pixels:

@@ -148,16 +148,20 @@ def jump_edge_mask(
             continue
         sa, sb = _pair_slices(dy, dx)
         both = ok[sa] & ok[sb]
-        with np.errstate(invalid="ignore"):
-            dr = np.abs(r[sb] - r[sa])
+        with np.errstate(invalid="ignore"):  # in place: the same float32 arithmetic
+            dr = np.subtract(r[sb], r[sa])
+            np.abs(dr, out=dr)
             near = np.minimum(r[sa], r[sb])
-            lim = np.full_like(near, np.inf)
             if use_jump:
-                lim = np.maximum(near * np.float32(rel), np.float32(abs_m))
+                lim = np.multiply(near, np.float32(rel))
+                np.maximum(lim, np.float32(abs_m), out=lim)
+            else:
+                lim = np.full_like(near, np.inf)
             if cot is not None:  # |dr| > lateral / tan(angle): the line runs along the ray
                 alpha = (angles[(dy, dx)] if angles is not None
                          else _ray_angle(P[sa], P[sb], both))
-                np.minimum(lim, near * np.float32(alpha * cot), out=lim)
+                np.multiply(near, np.float32(alpha * cot), out=near)
+                np.minimum(lim, near, out=lim)
             bad = dr > lim
         good = both & ~bad
         bad &= both

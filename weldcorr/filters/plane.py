@@ -43,6 +43,14 @@ def _fit(points: np.ndarray) -> tuple[np.ndarray, float]:
     return n, -float(n @ c)
 
 
+def _near(points: np.ndarray, n: np.ndarray, d: float, distance_m: float) -> np.ndarray:
+    """|points . n + d| <= distance_m, in place on one array."""
+    dist = points @ n
+    dist += d
+    np.abs(dist, out=dist)
+    return dist <= distance_m
+
+
 def _settle(points: np.ndarray, n: np.ndarray, d: float, distance_m: float,
             rounds: int = 10) -> tuple[np.ndarray, float, int]:
     """Refit the plane by least squares to all ``points`` within ``distance_m`` until that set
@@ -52,7 +60,7 @@ def _settle(points: np.ndarray, n: np.ndarray, d: float, distance_m: float,
     its plane comes from a subsample; the settled plane is the same from any nearby start, so the
     same frames give the same correction.
     """
-    inl = np.abs(points @ n + d) <= distance_m
+    inl = _near(points, n, d, distance_m)
     for _ in range(rounds):
         if np.count_nonzero(inl) < 3:
             break
@@ -60,7 +68,7 @@ def _settle(points: np.ndarray, n: np.ndarray, d: float, distance_m: float,
         if float(n2 @ n) < 0:
             n2, d2 = -n2, -d2
         n, d = n2, d2
-        now = np.abs(points @ n + d) <= distance_m
+        now = _near(points, n, d, distance_m)
         if np.array_equal(now, inl):
             break
         inl = now
