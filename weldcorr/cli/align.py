@@ -163,6 +163,15 @@ def run(args: argparse.Namespace) -> int:
     return 0 if result.accepted else 3
 
 
+def _intrinsics_used(frame_files, layout) -> bool:
+    """Whether ``--intrinsics`` shaped the frames: depth images, or clouds projected into the
+    image (organized point grids carry their own)."""
+    from weldcorr.sources.formats import FrameLayout, depth_image
+
+    return layout is FrameLayout.PROJECTED or any(
+        Path(f).suffix.lower() in depth_image.SUFFIXES for f in frame_files)
+
+
 def _align(args: argparse.Namespace):
     """Read the inputs, align and write the outputs: (result, frame count, preview path, the
     ``inputs`` object of the JSON output)."""
@@ -186,6 +195,9 @@ def _align(args: argparse.Namespace):
                                                  topic=args.topic))
     if scene.layout is FrameLayout.UNORGANIZED:
         sys.stderr.write(f"align: {REDUCED_PATH_NOTE}\n")
+    if intrinsics is not None and not _intrinsics_used(frame_files, scene.layout):
+        sys.stderr.write("align: note: --intrinsics is not used: the frames are organized point "
+                         "grids, and their pixels give the intrinsics\n")
     part = PartModel.load(model_file, units=units or config.model.units)
     if T_base_camera is None:
         _check_near_part(scene.frames, part, config)

@@ -217,6 +217,18 @@ def test_depth_png_frames_with_intrinsics(scene, tmp_path, capsys):
     assert code == 0, err
     assert data["inputs"]["scene"]["layout"] == "organized"
     _accepted_near_truth(scene, data)
+    assert "--intrinsics is not used" not in err  # the depth images needed them
+
+
+def test_intrinsics_with_organized_point_grids_is_said_to_be_unused(scene, tmp_path, capsys):
+    cfg = tmp_path / "fast.toml"
+    cfg.write_text('[registration.global_init]\nmode = "never"\n')
+    args = ["--model", str(scene / "model.stl"), "--calibration", str(scene / "calibration.json"),
+            "--scene", str(scene / "frame_000.npy"), "--config", str(cfg),
+            "--intrinsics", str(write_intrinsics(tmp_path / "intr.json"))]
+    _, data, err = _align(capsys, args)
+    assert data["inputs"]["scene"]["layout"] == "organized"
+    assert "--intrinsics is not used: the frames are organized point grids" in err
 
 
 def test_kuka_form_calibration_gives_the_matrix_files_correction(scene, tmp_path, capsys):
