@@ -71,13 +71,9 @@ def _check_camera(args: argparse.Namespace) -> None:
     if args.camera is not None and args.noise not in (None, "clean"):
         raise InputError(f"--noise {args.noise!r} with --camera: only clean (the camera "
                          "brings its own noise)")
-    if args.distance is not None and not (math.isfinite(args.distance)
-                                          and 0.1 <= args.distance <= 10):
-        raise InputError(f"--distance must be between 0.1 and 10 m, got {args.distance}")
-    if args.tilt is not None and not (math.isfinite(args.tilt) and 0 <= args.tilt <= 85):
-        raise InputError(f"--tilt must be between 0 and 85 deg, got {args.tilt}")
-    if args.azimuth is not None and not math.isfinite(args.azimuth):
-        raise InputError("--azimuth must be a finite number of degrees")
+    from weldcorr.plan.inputs import check_placement
+
+    check_placement(args.distance, args.azimuth, args.tilt)
 
 
 def _check(args: argparse.Namespace) -> None:

@@ -191,18 +191,26 @@ def load_sensor(path: str | Path, preset, distance_m: float | None) -> SensorSpe
                       cfg.independent_px)
 
 
+def check_placement(distance_m: float | None, azimuth_deg: float | None,
+                    tilt_deg: float | None) -> None:
+    """InputError for a camera placement out of range (``weldcorr plan`` and ``weldcorr
+    scene``; None: not given): distance 0.1-10 m, tilt 0-85 deg from vertical, a finite
+    azimuth."""
+    if distance_m is not None and not (math.isfinite(distance_m) and 0.1 <= distance_m <= 10):
+        raise InputError(f"--distance must be between 0.1 and 10 m, got {distance_m}")
+    if tilt_deg is not None and not (math.isfinite(tilt_deg) and 0 <= tilt_deg <= 85):
+        raise InputError(f"--tilt must be between 0 and 85 deg (from vertical), got {tilt_deg}")
+    if azimuth_deg is not None and not math.isfinite(azimuth_deg):
+        raise InputError(f"--azimuth must be a finite number of degrees, got {azimuth_deg}")
+
+
 def mounting_from_placement(distance_m: float, azimuth_deg: float, tilt_deg: float,
                             target_m: tuple[float, float, float] = TARGET_M) -> Mounting:
     """The camera ``distance_m`` from the work area's centre, seen from ``azimuth_deg`` about
     the vertical (0 = from +x), its optical axis ``tilt_deg`` from vertical."""
     from cad.camera import default_camera_pose
 
-    if not (math.isfinite(distance_m) and 0.05 <= distance_m <= 20):
-        raise InputError(f"--distance must be 0.05-20 m, got {distance_m}")
-    if not (math.isfinite(tilt_deg) and 0 <= tilt_deg < 90):
-        raise InputError(f"--tilt must be 0-90 deg (from vertical), got {tilt_deg}")
-    if not math.isfinite(azimuth_deg):
-        raise InputError(f"--azimuth must be a number of degrees, got {azimuth_deg}")
+    check_placement(distance_m, azimuth_deg, tilt_deg)
     T = default_camera_pose(target_m, distance_m, tilt_deg, azimuth_deg)
     return Mounting(T, float(distance_m), float(azimuth_deg) % 360.0, float(tilt_deg))
 
