@@ -45,6 +45,15 @@ class FilesSource:
         for key, value in (("intrinsics", intrinsics), ("topic", topic)):
             if value is not None and not isinstance(value, str | Path):
                 raise ConfigError(f"camera.options.{key}: {value!r}; expected a string")
+        if topic is not None:
+            from weldcorr.sources.formats import SCENE_SUFFIXES, rosbag
+
+            suffix = Path(pattern).suffix.lower()  # a pattern of one other format: no bags
+            if suffix in SCENE_SUFFIXES and suffix not in rosbag.SUFFIXES:
+                raise ConfigError(f"camera.options.topic: {topic!r} applies to rosbag2 files "
+                                  f"({', '.join(rosbag.SUFFIXES)}), and camera.pattern "
+                                  f"{pattern!r} selects {suffix} files; drop the topic or "
+                                  "set a pattern such as '*.mcap'")
         intr = None
         if intrinsics is not None:
             try:

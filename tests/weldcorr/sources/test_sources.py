@@ -88,6 +88,14 @@ def test_files_source_bad_options_are_config_errors(tmp_path, options):
         FilesSource(tmp_path, **options)
 
 
+def test_files_source_topic_needs_a_pattern_of_bags(tmp_path):
+    """A topic with a pattern that selects other files would be ignored: said at once."""
+    with pytest.raises(ConfigError, match="camera.options.topic.*'frame_\\*.npy'"):
+        FilesSource(tmp_path, topic="/points")
+    assert FilesSource(tmp_path, "*.mcap", topic="/points").pattern == "*.mcap"
+    assert FilesSource(tmp_path, "scan_*", topic="/points").pattern == "scan_*"
+
+
 def test_files_source_reads_only_the_frames_it_takes(tmp_path):
     """A capture reads its own files, not the whole folder: one unreadable file does not stop
     the others (and a recording of hundreds of frames is not read at every capture)."""
