@@ -319,6 +319,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{line['preset']:<17} {line['set']:<7} whole part in view and in range: "
                   f"{line['in_view']}/{line['scenes']}")
         return 0
+    if args.out.exists() and not args.out.is_dir():
+        ap.error(f"--out {args.out} is a file; give a folder")
     args.out.mkdir(parents=True, exist_ok=True)
     out = args.out / "results.json"
     meta = {"presets": presets, "parts": parts, "local": args.local, "global": args.global_,
