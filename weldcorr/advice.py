@@ -18,6 +18,8 @@ figures behind the refusal and the capture's sensor model.
   ``no_correction``, ``uncertainty_unknown``: ``check_part`` (missing, another part, hidden,
   moved beyond the limits, outside the region of interest).
 - ``not_rigid``: ``check_calibration``.
+- ``search_cut``: ``check_part`` (a part in place is usually found early), in words also that
+  a larger ``global_init.max_search_s`` gives the search more time.
 """
 
 from __future__ import annotations
@@ -139,6 +141,9 @@ def _plan(reason: Reason, result, sensor: SensorModel | None) -> list[tuple[Advi
         return [(Advice.CHECK_CALIBRATION, _CHECK_CALIBRATION), (Advice.CHECK_PART, _CHECK_PART)]
     if code is Code.NOT_RIGID:
         return [(Advice.CHECK_CALIBRATION, _CHECK_CALIBRATION)]
+    if code is Code.SEARCH_CUT:
+        return [(Advice.CHECK_PART, _CHECK_PART + " (or give the global search more time: "
+                 "global_init.max_search_s)")]
     return [(Advice.CHECK_PART, _CHECK_PART)]
 
 

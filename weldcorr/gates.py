@@ -90,6 +90,7 @@ def evaluate(result: RegistrationResult, cfg: GatesConfig | None = None,
     reasons += _constraint_reasons(result.constraint, limits)
     reasons += _peak_reasons(result.peak, limits)
     reasons += _uncertainty_reasons(result.uncertainty, cfg)
+    reasons += _search_reasons(result)
     if free_space is not None and _finite(free_space) and free_space > cfg.max_free_space:
         reasons.append(Reason(Code.SEE_THROUGH,
                               f"the camera sees through {100 * free_space:.1f} % of the part "
@@ -197,6 +198,18 @@ def _uncertainty_reasons(u, cfg: GatesConfig) -> list[Reason]:
                    + ", one standard deviation",
                    {"value_mm": rms, "limit_mm": cfg.max_uncertainty_mm, "value_deg": rot,
                     "limit_deg": cfg.max_uncertainty_deg})]
+
+
+def _search_reasons(result: RegistrationResult) -> list[Reason]:
+    """Whether the global search stopped at its time budget with starts left untried."""
+    s = result.search
+    if not s.cut:
+        return []
+    return [Reason(Code.SEARCH_CUT,
+                   f"the global search stopped after {s.spent_s:.2f} s (its budget, "
+                   f"global_init.max_search_s, is {s.budget_s:g} s) with {s.starts} starts "
+                   "fitted and others left untried: no pose the gates accept was found in time",
+                   {"value_s": s.spent_s, "limit_s": s.budget_s, "starts": s.starts})]
 
 
 def _weak_names(c) -> list[str]:

@@ -226,14 +226,14 @@ def run_alignment(
         return _refused(missing, timer, obs, model)
     free_space = FreeSpaceCheck(part, cfg, obs)
 
-    def accept(result: RegistrationResult) -> bool:
-        return gates.evaluate(result, cfg.gates, free_space(result.T).share,
-                              obs.sensor).accepted
+    def refusals(result: RegistrationResult) -> list[ReasonCode]:
+        return [r.code for r in gates.evaluate(result, cfg.gates, free_space(result.T).share,
+                                               obs.sensor).reasons]
 
     log.info("table normal (base frame) %s, from the %s", np.round(obs.up, 4).tolist(),
              "support plane found" if obs.plane is not None else "configuration")
     with timer.stage("registration"):
-        reg = align(model, obs, cfg.registration, accept)
+        reg = align(model, obs, cfg.registration, refusals=refusals)
     with timer.stage("gates"):
         fs = free_space(reg.T)
         verdict = gates.evaluate(reg, cfg.gates, fs.share, obs.sensor)

@@ -45,6 +45,9 @@ class ReasonCode(StrEnum):
     UNCERTAINTY_UNKNOWN = "uncertainty_unknown"
     #: the camera sees through more of the part than ``gates.max_free_space`` where the pose puts it
     SEE_THROUGH = "see_through"
+    #: the global search stopped at ``global_init.max_search_s`` with starts left untried (a
+    #: pose the gates accept may not have been reached)
+    SEARCH_CUT = "search_cut"
 
 
 class Advice(StrEnum):

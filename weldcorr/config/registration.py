@@ -24,6 +24,9 @@ _STRICT = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # finite
 Backend = Literal["native", "open3d", "small_gicp"]
 Kernel = Literal["tukey", "huber", "cauchy", "l2"]
 GlobalMode = Literal["never", "fallback", "always"]
+#: Refusal codes that say the data hold a fit loosely, not that it lies in a wrong basin
+#: (``weldcorr.reasons.ReasonCode`` values): the only ones ``global_init.skip_codes`` takes.
+InformationCode = Literal["uncertain", "unheld", "weakly_constrained"]
 
 
 class LevelConfig(BaseModel):
@@ -56,6 +59,19 @@ class GlobalInitConfig(BaseModel):
     model_config = _STRICT
 
     mode: GlobalMode = "fallback"
+    skip_codes: tuple[InformationCode, ...] = Field(
+        default=("uncertain", "unheld", "weakly_constrained"),
+        description="in 'fallback' mode the search does not run when the local result is "
+        "refused only for these codes (its fitness, RMSE, peak, free-space and limit gates "
+        "pass: the data hold it too loosely, and another start cannot change what the camera "
+        "measured); empty: search on every refusal",
+    )
+    max_search_s: float = Field(
+        default=1.5, ge=0.0, le=600.0,
+        description="no further search, RANSAC attempt or start is begun once the search has "
+        "run this long (wall-clock s); the result is then refused with search_cut unless a "
+        "start already passed (0: no limit)",
+    )
     voxel_m: float = Field(default=0.005, gt=0.0, description="down-sampling before features")
     normal_radius_m: float = Field(default=0.015, gt=0.0)
     fpfh_radius_m: float = Field(default=0.04, gt=0.0)

@@ -6,6 +6,11 @@ to an ``Observation`` (what the camera saw): the local ICP from the nominal pose
 gates (``accept``) refuse it, the global search's starts (the planar search, FPFH + RANSAC,
 turns about the table's normal), each fitted, polished and judged the same way. The better
 result is returned.
+
+The search is left out where the local result is refused only for codes of
+``global_init.skip_codes`` (the data hold it loosely: another start cannot change what the
+camera measured), and stops beginning searches and starts after ``global_init.max_search_s``;
+``RegistrationResult.search`` says which (``SearchState``).
 """
 
 from __future__ import annotations
@@ -13,7 +18,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Collection, Iterator
 
 import numpy as np
 
@@ -27,13 +32,22 @@ from weldcorr.registration.judge import Accept, better, finish, rough_fitness
 from weldcorr.registration.native import LocalFit, ScenePyramid, register_native
 from weldcorr.registration.planar import planar_starts
 from weldcorr.registration.polish import Polished, Problem, polish, step_size
-from weldcorr.registration.result import Constraint, FitnessPeak, RegistrationResult
+from weldcorr.registration.result import (
+    Constraint,
+    FitnessPeak,
+    GlobalSearch,
+    RegistrationResult,
+    SearchState,
+)
 from weldcorr.registration.surface import MeshSurface
 from weldcorr.registration.uncertainty import Uncertainty
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Accept", "FALLBACK_MIN_FITNESS", "align"]
+__all__ = ["Accept", "FALLBACK_MIN_FITNESS", "Refusals", "align"]
+
+#: The refusal codes of a result (``weldcorr.reasons.ReasonCode`` values; empty: accepted).
+Refusals = Callable[[RegistrationResult], Collection[str]]
 
 #: Without an ``accept`` callback, 'fallback' mode tries the global search below this fitness.
 FALLBACK_MIN_FITNESS = 0.6
@@ -74,12 +88,16 @@ def _nothing(pb: Problem) -> RegistrationResult:
 
 
 def align(model: ModelView, observation: Observation, config: RegistrationConfig | None = None,
-          accept: Accept | None = None, T_init: np.ndarray | None = None) -> RegistrationResult:
+          accept: Accept | None = None, T_init: np.ndarray | None = None,
+          refusals: Refusals | None = None) -> RegistrationResult:
     """Find the correction C (4x4, base frame, metres; measured = C . nominal) of a part.
 
     The local robust ICP runs first from ``T_init`` (identity); the global search runs when
-    ``config.global_init.mode`` is 'always', or is 'fallback' and ``accept(result)`` is false
-    (without ``accept``: fitness below ``FALLBACK_MIN_FITNESS``). The better result is
+    ``config.global_init.mode`` is 'always', or is 'fallback' and the gates refuse the local
+    result: ``refusals(result)`` (its refusal codes; ``accept`` is then "no codes" unless
+    given) or ``accept(result)`` is false (without either: fitness below
+    ``FALLBACK_MIN_FITNESS``). With ``refusals``, a local result refused only for codes of
+    ``global_init.skip_codes`` is returned without a search. The better result is
     returned. With the camera centre (``observation.viewpoint``) model points facing away from
     the camera stay out of the fit, samples hidden at the found pose are dropped before a final
     refinement (or drawn afresh by ``model.resample``), unmeasurable points stay out of fitness
@@ -88,6 +106,9 @@ def align(model: ModelView, observation: Observation, config: RegistrationConfig
     Raises ``InputError`` for malformed input.
     """
     cfg = config or RegistrationConfig()
+    if accept is None and refusals is not None:
+        def accept(result: RegistrationResult) -> bool:
+            return not refusals(result)
     T0 = _start(T_init)
     pb = _problem(model, observation, cfg)
     if len(pb.Q) < 10:
@@ -101,9 +122,17 @@ def align(model: ModelView, observation: Observation, config: RegistrationConfig
     if mode == "never":
         return best
     if mode == "fallback":
-        ok = accept(best) if accept is not None else best.fitness >= FALLBACK_MIN_FITNESS
+        codes = None if refusals is None else {str(c) for c in refusals(best)}
+        ok = (not codes if codes is not None else accept(best) if accept is not None
+              else best.fitness >= FALLBACK_MIN_FITNESS)
         if ok:
             return best
+        skip = set(cfg.global_init.skip_codes)
+        if codes and skip and codes <= skip:
+            log.info("global search skipped: the local result (fitness %.3f) is refused only "
+                     "as %s: the data hold it loosely, another start cannot help",
+                     best.fitness, ", ".join(sorted(codes)))
+            return dataclasses.replace(best, search=GlobalSearch(SearchState.SKIPPED))
     log.info("local result fitness %.3f; global search (mode %s)", best.fitness, mode)
     return search.global_search(best, observation.up, t1)
 
@@ -148,7 +177,12 @@ class _Search:
         results; stops at the first the gates accept."""
         pb, accept = self.pb, self.accept
         best_rough, spent_ms, repeats = -1.0, [], 0  # spent_ms: by the searches so far
-        for source, T_g in _global_starts(pb, up, spent_ms):
+        clock = _Clock(time.perf_counter(), pb.cfg.global_init.max_search_s)
+        fitted = 0
+        for source, T_g in _global_starts(pb, up, spent_ms, clock):
+            if clock.over():
+                break
+            fitted += 1
             fit = self.fit(T_g)
             if fit.stopped or self.trails.seen(fit.T):
                 repeats += 1
@@ -170,6 +204,14 @@ class _Search:
         if repeats:
             log.info("global search: %d starts met a pose already judged (not judged again)",
                      repeats)
+        spent_s = time.perf_counter() - clock.start
+        if clock.cut:
+            log.warning("global search cut after %.2f s (global_init.max_search_s %g s): %d "
+                        "starts fitted, starts left untried", spent_s, clock.budget_s, fitted)
+        else:
+            log.info("global search done in %.2f s: %d starts fitted", spent_s, fitted)
+        report = GlobalSearch(SearchState.CUT if clock.cut else SearchState.DONE, fitted,
+                              spent_s, clock.budget_s)
         # the time since the local result: the searches that gave the starts, the figures of
         # the result kept, and everything else done with the starts (ICP, refinements,
         # judging), so that the four keys add up to the call's time
@@ -178,22 +220,40 @@ class _Search:
                      - best.timings_ms.get("quality", 0.0))
         return dataclasses.replace(best, timings_ms=dict(best.timings_ms,
                                                          **{"global": search_ms},
-                                                         refine=refine_ms))
+                                                         refine=refine_ms), search=report)
 
 
-def _global_starts(pb: Problem, up: np.ndarray,
-                   spent_ms: list[float]) -> Iterator[tuple[str, np.ndarray]]:
+class _Clock:
+    """The global search's time budget: ``over()`` once ``budget_s`` (0: none) has passed
+    since ``t_start`` (``time.perf_counter``), which also marks the search ``cut``."""
+
+    def __init__(self, t_start: float, budget_s: float) -> None:
+        self.start, self.budget_s = t_start, float(budget_s)
+        self.deadline = t_start + budget_s if budget_s > 0 else None
+        self.cut = False
+
+    def over(self) -> bool:
+        if self.deadline is not None and time.perf_counter() >= self.deadline:
+            self.cut = True
+        return self.cut
+
+
+def _global_starts(pb: Problem, up: np.ndarray, spent_ms: list[float],
+                   clock: _Clock) -> Iterator[tuple[str, np.ndarray]]:
     """The global search's starts for the local ICP, best bets first, each search run only
-    when the starts before it did not do: ("planar" | "ransac" | "yaw", 4x4 correction). Each
-    search's time goes onto ``spent_ms``."""
+    when the starts before it did not do and the ``clock`` is not over: ("planar" | "ransac" |
+    "yaw", 4x4 correction). Each search's time goes onto ``spent_ms``."""
     P, N, Q, gi, pl = pb.P, pb.N, pb.Q, pb.cfg.global_init, pb.cfg.planar
     searches: list[tuple[str, Callable[[], list[np.ndarray]]]] = []
     if pl.enabled:  # the part slid and turned on its table
         searches.append(("planar", lambda: planar_starts(
             P, Q, pl.starts, pl.yaw_range_deg, pl.yaw_step_deg, pl.cell_m, up)))
-    searches.append(("ransac", lambda: global_candidates(P, N, Q, gi, pb.viewpoint)))
+    searches.append(("ransac", lambda: global_candidates(P, N, Q, gi, pb.viewpoint,
+                                                         clock.deadline)))
     searches.append(("yaw", lambda: yaw_starts(P.mean(axis=0), gi.yaw_starts_deg, up)))
     for source, search in searches:
+        if clock.over():
+            return
         t0 = time.perf_counter()
         starts = search()
         ms = (time.perf_counter() - t0) * 1e3

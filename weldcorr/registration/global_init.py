@@ -9,6 +9,7 @@ rough pose, which the caller refines with the local ICP.
 from __future__ import annotations
 
 import logging
+import time
 
 import numpy as np
 
@@ -49,8 +50,10 @@ def global_candidates(
     scene_pts: np.ndarray,
     cfg: GlobalInitConfig,
     viewpoint: np.ndarray | None = None,
+    deadline: float | None = None,
 ) -> list[np.ndarray]:
-    """Rough model-to-scene poses (4x4 corrections), one per RANSAC attempt, best first."""
+    """Rough model-to-scene poses (4x4 corrections), one per RANSAC attempt, best first; no
+    attempt after the first is begun past ``deadline`` (``time.perf_counter``; None: none)."""
     import open3d as o3d
 
     reg = o3d.pipelines.registration
@@ -66,6 +69,9 @@ def global_candidates(
         return []
     found = []
     for attempt in range(cfg.attempts):
+        if attempt and deadline is not None and time.perf_counter() >= deadline:
+            log.info("RANSAC: %d of %d attempts, the search's time is up", attempt, cfg.attempts)
+            break
         o3d.utility.random.seed(cfg.seed + attempt)
         # Open3D warns (on stdout) when fewer than a few matches are mutual and it falls back to
         # all of them; that is expected where the part is missing, and the fitness says the rest

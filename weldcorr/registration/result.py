@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 
@@ -131,6 +132,44 @@ class FitnessPeak:
                 "significance": None if least is None else least.significance}
 
 
+class SearchState(StrEnum):
+    """Whether the global search ran (the values are the JSON strings)."""
+
+    #: the local result was accepted, or ``global_init.mode`` is 'never'
+    NOT_RUN = "not_run"
+    #: the local result was refused only for codes of ``global_init.skip_codes`` (the data
+    #: hold it loosely, where another start cannot help): refused without a search
+    SKIPPED = "skipped"
+    #: every start was tried, or the search stopped at an accepted one
+    DONE = "done"
+    #: stopped at ``global_init.max_search_s`` with starts left untried
+    CUT = "cut"
+
+
+@dataclass(frozen=True)
+class GlobalSearch:
+    """What the global search of one registration did: ``state``, the starts it fitted
+    (``starts``), the time it ran (``spent_s``) and its budget (``budget_s``; 0: none)."""
+
+    state: SearchState = SearchState.NOT_RUN
+    starts: int = 0
+    spent_s: float = 0.0
+    budget_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "state", SearchState(self.state))  # ValueError: unknown
+
+    @property
+    def cut(self) -> bool:
+        """Stopped by its time budget with starts left untried."""
+        return self.state is SearchState.CUT
+
+    def as_json(self) -> dict:
+        """``{"state", "starts", "spent_s", "budget_s"}``."""
+        return {"state": self.state.value, "starts": self.starts,
+                "spent_s": float(self.spent_s), "budget_s": float(self.budget_s)}
+
+
 @dataclass(frozen=True)
 class RegistrationResult:
     """Outcome of ``align``.
@@ -154,6 +193,7 @@ class RegistrationResult:
     centre_m: np.ndarray | None = None  # the model's centroid at the nominal pose, base frame
     peak: FitnessPeak = field(default_factory=FitnessPeak.not_checked)
     uncertainty: Uncertainty = field(default_factory=Uncertainty.not_checked)
+    search: GlobalSearch = field(default_factory=GlobalSearch)
 
     @property
     def translation_m(self) -> float:

@@ -46,7 +46,8 @@ def test_accept_callback_triggers_global_search(part):
         seen.append(result.used_global)
         return False
 
-    every = RegistrationConfig(global_init={"same_pose_m": 0.0})  # judge each start
+    # judge each start, however long the search takes
+    every = RegistrationConfig(global_init={"same_pose_m": 0.0, "max_search_s": 0.0})
     result = align(ModelView(pts, normals), Observation(scene), every, accept=never)
     assert seen[0] is False and True in seen  # local judged first, then global candidates
     assert vertex_errors(mesh.vertices, C, result.T).max() < 1.0e-3  # the better one is kept
@@ -61,7 +62,7 @@ def test_starts_that_end_at_a_pose_already_judged_are_not_judged_again(part):
     judged = {0.0: [], 0.0005: []}
     results = {}
     for tol, seen in judged.items():
-        cfg = RegistrationConfig(global_init={"same_pose_m": tol})
+        cfg = RegistrationConfig(global_init={"same_pose_m": tol, "max_search_s": 0.0})
         results[tol] = align(ModelView(pts, normals), Observation(scene, viewpoint=CAMERA), cfg,
                              accept=lambda r, seen=seen: seen.append(r.T) or False)
     assert len(judged[0.0005]) < len(judged[0.0]) - 3, {k: len(v) for k, v in judged.items()}
