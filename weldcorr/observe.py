@@ -5,8 +5,9 @@ the camera's sensor model measured there (``weldcorr.sensor``), the support plan
 (for the ray refinement) the measured points on their pixels' rays,
 and the scene filters: voxel grid, outliers, MLS, clusters. Every stage is timed. The per-pixel
 stages run on the region's rectangle of the image where that saves work
-(``weldcorr.observe_crop``), and the registration gets at most the point budgets
-(``weldcorr.observe_budget``).
+(``weldcorr.observe_crop``), on every k-th row and column of it where it holds more than the
+pixel budget (the intrinsics, the frame and the sensor model then those of that grid), and the
+registration gets at most the point budgets (``weldcorr.observe_budget``).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from weldcorr.filters.plane import Plane, find_support_plane, plane_mask
 from weldcorr.filters.roi import roi_bounds
 from weldcorr.filters.voxel import voxel_downsample
 from weldcorr.observation import Observation, RayPoints
-from weldcorr.observe_budget import pixel_stride, within_budget
+from weldcorr.observe_budget import pixel_grid, pixel_stride, within_budget
 from weldcorr.observe_crop import CropPlan, crop_plan, in_base
 from weldcorr.part_model import intrinsics_for
 from weldcorr.rigid import transform_points
@@ -263,6 +264,12 @@ def observe(frames: Sequence[np.ndarray], T_base_camera: np.ndarray | None, regi
     box = (roi_bounds(np.stack([region.lo, region.hi]), flt.roi.margin_m) if flt.roi.enabled
            else None)
     n_input = int(np.prod(np.shape(frames[0])[:-1])) if len(frames) else 0
+    t0 = time.perf_counter()  # within the pixel budget: every k-th row and column
+    decimated = pixel_grid(frames, T_bc, box, cfg)
+    if decimated is not None:  # from here on a camera of the grid's pixels
+        grid, cfg = decimated
+        frames = grid.frames(frames)
+        timer.ms["decimate"] = (time.perf_counter() - t0) * 1e3
     t0 = time.perf_counter()  # the part's region in the image: the per-pixel stages' area
     plan = crop_plan(frames, T_bc, box, cfg, need, with_sparse)
     if plan is not None:  # a stage only where it crops (placing it takes a few ms)

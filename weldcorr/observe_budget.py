@@ -1,7 +1,9 @@
-"""Point budgets of ``observe``: at most so many points for the registration, whatever the
-camera's pixel count (``[filters.budget]``). A coarser voxel grid for the scene cloud, a pixel
-stride for the ray points; both say how far apart the points they keep lie, for the sensor
-model (``weldcorr.sensor.SensorModel.for_spacing``).
+"""Point budgets of ``observe``: at most so many pixels for the per-pixel stages and points
+for the registration, whatever the camera's pixel count (``[filters.budget]``). Every k-th
+row and column of the image (``weldcorr.filters.image_decimate``; the config then in that
+grid's pixels), a coarser voxel grid for the scene cloud, a pixel stride for the ray points;
+the last two say how far apart the points they keep lie, for the sensor model
+(``weldcorr.sensor.SensorModel.for_spacing``).
 """
 
 from __future__ import annotations
@@ -12,10 +14,79 @@ from collections.abc import Iterator
 
 import numpy as np
 
+from weldcorr import frames as fr
+from weldcorr.config.pipeline import PipelineConfig
 from weldcorr.filters.image_crop import ImageCrop
+from weldcorr.filters.image_decimate import PixelGrid, decimation_step
 from weldcorr.filters.voxel import voxel_downsample
+from weldcorr.observe_crop import processed_shape, rough_intrinsics
+from weldcorr.part_model import INTRINSICS_STEP_PX
 
 log = logging.getLogger("weldcorr.observe")
+
+
+def pixel_grid(frames, T_bc, box, cfg: PipelineConfig
+               ) -> tuple[PixelGrid, PipelineConfig] | None:
+    """The grid of every k-th row and column the per-pixel stages run on when the area they
+    process (``observe_crop.processed_shape``) holds more than ``[filters.budget] pixels``,
+    with the config in the grid's pixels (``on_grid``); None: every pixel (no budget, within
+    it, or frames not organized and of one size)."""
+    budget = cfg.filters.budget.pixels
+    if budget <= 0 or not len(frames):
+        return None
+    if not all(fr.is_organized(np.asarray(f)) for f in frames):
+        return None
+    if len({np.shape(f) for f in frames}) != 1:
+        return None
+    height, width = np.shape(frames[0])[:2]
+    if height * width <= budget:  # the whole image fits: no crop to place
+        return None
+    K = rough_intrinsics(frames[0], cfg)
+    rows, cols = processed_shape(frames, T_bc, box, cfg, K)
+    k = decimation_step((rows, cols), budget)
+    if k == 1:
+        return None
+    log.info("pixels: %d x %d over the budget of %d, every %d-th row and column kept",
+             cols, rows, budget, k)
+    grid = PixelGrid(k, height, width)
+    return grid, on_grid(cfg, grid, _snapped(K, cfg, (height, width)))
+
+
+def _snapped(K, cfg: PipelineConfig, shape: tuple[int, int]
+             ) -> tuple[float, float, float, float] | None:
+    """The image's (fx, fy, cx, cy) as ``part_model.intrinsics_for`` gives them from a fit
+    (``K``: ``observe_crop.rough_intrinsics``): the configured ones where they agree within
+    ``INTRINSICS_STEP_PX``, else rounded to that step; None where ``K`` is not of the image's
+    ``shape`` (rows, columns: no fit, and the configured camera is another one)."""
+    if (K.height, K.width) != tuple(shape):
+        return None
+    cam = cfg.model.camera
+    ref = (cam.fx, cam.fy, cam.cx, cam.cy)
+    est = (K.fx, K.fy, K.cx, K.cy)
+    if (cam.width, cam.height) == (K.width, K.height) and all(
+            abs(a - b) <= INTRINSICS_STEP_PX for a, b in zip(est, ref, strict=True)):
+        return ref
+    step = INTRINSICS_STEP_PX
+    return tuple(round(v / step) * step for v in est)
+
+
+def on_grid(cfg: PipelineConfig, grid: PixelGrid,
+            intrinsics: tuple[float, float, float, float] | None) -> PipelineConfig:
+    """The config in the grid's pixels: the image's ``intrinsics`` (fx, fy, cx, cy; None: the
+    configured camera unchanged) scaled to the grid as the configured camera (a fit to the
+    grid's pixels then snaps to them: the same intrinsics, whatever k), the sensor prior's
+    lengths in the grid's pixels."""
+    cam, k = cfg.model.camera, float(grid.step)
+    if intrinsics is not None:
+        rows, cols = grid.shape
+        fx, fy, cx, cy = grid.scale(*intrinsics)
+        cam = cam.model_copy(update={"width": cols, "height": rows, "fx": fx, "fy": fy,
+                                     "cx": cx, "cy": cy})
+    s = cfg.sensor
+    sensor = s.model_copy(update={"correlation_px": s.correlation_px / k,
+                                  "independent_px": s.independent_px / k})
+    return cfg.model_copy(update={"model": cfg.model.model_copy(update={"camera": cam}),
+                                  "sensor": sensor})
 
 
 def _strides() -> Iterator[tuple[int, int]]:

@@ -104,6 +104,24 @@ def rough_intrinsics(frame: np.ndarray, cfg: PipelineConfig):
     return Intrinsics(W, H, *est)
 
 
+def _pad_px(cfg: PipelineConfig) -> int:
+    """The crop's pad: the configured one and what the jump-edge test reads beside a pixel."""
+    e = cfg.filters.edges
+    return cfg.filters.roi.image_pad_px + (e.dilation + 1 if e.enabled else 0)
+
+
+def processed_shape(frames, T_bc, box, cfg: PipelineConfig, rough=None) -> tuple[int, int]:
+    """(rows, columns) of the area of organized, equal-sized ``frames`` the per-pixel stages
+    will process: the image crop's rectangle, placed with rough intrinsics (``rough``, else
+    ``rough_intrinsics``), where it applies (as ``crop_plan`` decides), else the whole image."""
+    H, W = np.shape(frames[0])[:2]
+    if not cfg.filters.roi.image_crop or T_bc is None or box is None:
+        return H, W
+    K = rough if rough is not None else rough_intrinsics(frames[0], cfg)
+    crop = box_crop(*box, T_bc, K, (H, W), _pad_px(cfg))
+    return (H, W) if crop is None or crop.share > _WORTH_SHARE else crop.shape
+
+
 def crop_plan(frames, T_bc, box, cfg: PipelineConfig, need: int,
               with_sparse: bool) -> CropPlan | None:
     """The image crop the per-pixel stages can run on without changing their result, from
@@ -119,7 +137,7 @@ def crop_plan(frames, T_bc, box, cfg: PipelineConfig, need: int,
         return None
     H, W = np.shape(frames[0])[:2]
     e = cfg.filters.edges
-    pad = roi.image_pad_px + (e.dilation + 1 if e.enabled else 0)
+    pad = _pad_px(cfg)
     # where the box lies in the image, with intrinsics fitted to a few pixels of the first
     # frame (cheap; the crop is placed again below with the frames' own)
     crop = box_crop(*box, T_bc, rough_intrinsics(frames[0], cfg), (H, W), pad)

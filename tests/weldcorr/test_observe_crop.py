@@ -24,9 +24,11 @@ def _same(a, b) -> None:
 def _observations(scene, margin_m: float):
     """The observation with and without the crop. The support plane is off: Open3D's RANSAC
     draws in thread order, so on a loaded machine two runs of it on the same points can keep
-    a few points more or less (the crop's own stages run before it)."""
+    a few points more or less (the crop's own stages run before it). Every pixel: the pixel
+    budget would decimate the whole image and the crop by different steps."""
     part = PartModel.load(scene.model_path, units="mm")
-    flt = {"roi": {"margin_m": margin_m}, "plane": {"enabled": False}}
+    flt = {"roi": {"margin_m": margin_m}, "plane": {"enabled": False},
+           "budget": {"pixels": 0}}
     cfg = PipelineConfig.model_validate({"filters": flt})
     whole = PipelineConfig.model_validate(
         {"filters": {**flt, "roi": {"margin_m": margin_m, "image_crop": False}}})

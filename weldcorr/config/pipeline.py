@@ -174,6 +174,14 @@ class BudgetConfig(BaseModel):
         "then every 2nd of every 2nd row, 2 x 3, 3 x 3, ...; the sensor model counts the "
         "points sqrt(rows x columns) pixels apart)",
     )
+    pixels: int = Field(
+        default=450_000, ge=0, description="pixels of an organized frame the per-pixel stages "
+        "process (median, edges, sensor, plane, ray points; the image crop's rectangle where "
+        "it applies, else the whole image): a larger area keeps every k-th row and column, "
+        "the smallest k that fits, and the intrinsics become those of that grid (fx / k, "
+        "cx / k, ...); at 0.3-0.9 MP (Kinect v2, Azure Kinect NFOV, D435 848 x 480) nothing "
+        "is dropped",
+    )
 
 
 class ClustersConfig(BaseModel):

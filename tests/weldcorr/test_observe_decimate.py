@@ -1,0 +1,120 @@
+"""The pixel budget of ``observe`` (``[filters.budget] pixels``): a megapixel capture is
+processed on every k-th row and column, as the capture of a camera of that grid; a capture
+within the budget is not touched."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from cad.camera import default_camera_pose
+from cad.camera_presets import PRESETS
+from cad.scene import load_scene, write_scene
+from weldcorr.config.pipeline import BudgetConfig, PipelineConfig
+from weldcorr.filters.image_decimate import PixelGrid
+from weldcorr.observe import PartRegion, StageTimer, observe
+from weldcorr.part_model import INTRINSICS_STEP_PX, PartModel
+from weldcorr.pipeline import run_alignment
+
+
+def _cfg(pixels: int | None = None, **filters) -> PipelineConfig:
+    budget = {} if pixels is None else {"budget": {"pixels": pixels}}
+    return PipelineConfig.model_validate({"filters": {**filters, **budget}})
+
+
+def _scene(folder, preset: str, part: str, frames: int):
+    T = default_camera_pose((0.8, 0.0, 0.05), 0.75, 35.0, 200.0)
+    C = np.eye(4)
+    C[:3, 3] = (0.02, -0.015, 0.0)
+    C[:3, :3] = np.array([[np.cos(0.05), -np.sin(0.05), 0], [np.sin(0.05), np.cos(0.05), 0],
+                          [0, 0, 1]])
+    return load_scene(write_scene(folder, part=part, C=C, n_frames=frames, seed=3,
+                                  camera=preset, T_base_camera=T))
+
+
+@pytest.fixture(scope="module")
+def zivid(tmp_path_factory):
+    scene = _scene(tmp_path_factory.mktemp("zivid") / "s", "zivid2_m70", "tframe", 1)
+    return scene, PartModel.load(scene.model_path, units="mm")
+
+
+def test_the_budget_is_validated_and_leaves_sub_megapixel_cameras_alone() -> None:
+    with pytest.raises(ValidationError):
+        BudgetConfig(pixels=-1)
+    assert BudgetConfig(pixels=0).pixels == 0
+    default = BudgetConfig().pixels
+    for name in ("kinect_v2", "azure_kinect_nfov", "d435"):
+        K = PRESETS[name].intrinsics
+        assert K.width * K.height <= default, name
+
+
+def test_a_capture_within_the_budget_is_bit_identical(tmp_path) -> None:
+    """Kinect v2 at 512 x 424: the default budget gives the observation of no budget. The
+    support plane is off (Open3D's RANSAC draws in thread order)."""
+    scene = _scene(tmp_path / "k", "kinect_v2", "bracket", 2)
+    region = PartRegion.of(PartModel.load(scene.model_path, units="mm"))
+    timer = StageTimer()
+    flt = {"plane": {"enabled": False}}
+    a = observe(scene.frames, scene.T_base_camera, region, _cfg(None, **flt), timer)
+    b = observe(scene.frames, scene.T_base_camera, region, _cfg(0, **flt))
+    assert "decimate" not in timer.ms
+    assert len(a.points) > 1000
+    np.testing.assert_array_equal(a.points, b.points)
+    for name in ("points", "returns", "neighbours", "neighbour_rays"):
+        np.testing.assert_array_equal(getattr(a.ray_points, name),
+                                      getattr(b.ray_points, name))
+    np.testing.assert_array_equal(a.frame, b.frame)
+    assert a.intrinsics == b.intrinsics and a.sensor == b.sensor
+
+
+def test_a_megapixel_capture_is_observed_on_a_consistent_grid(zivid) -> None:
+    scene, part = zivid
+    region = PartRegion.of(part)
+    H, W = np.shape(scene.frames[0])[:2]
+    budget = H * W // 7  # every 3rd row and column: 648 x 400
+    timer = StageTimer()
+    obs = observe(scene.frames, scene.T_base_camera, region, _cfg(budget), timer)
+    full = observe(scene.frames, scene.T_base_camera, region, _cfg(0))
+    grid = PixelGrid(3, H, W)
+    assert "decimate" in timer.ms
+    frame = np.asarray(obs.frame)
+    assert frame.shape[:2] == grid.shape == (obs.intrinsics.height, obs.intrinsics.width)
+    # the intrinsics are the grid's: the full image's divided by 3
+    K, Kg = full.intrinsics, obs.intrinsics
+    for a, b in ((Kg.fx, K.fx / 3), (Kg.fy, K.fy / 3), (Kg.cx, K.cx / 3), (Kg.cy, K.cy / 3)):
+        assert abs(a - b) <= INTRINSICS_STEP_PX
+    # the frame is the full image's every 3rd pixel, and its points lie on its pixels' rays
+    every3 = np.asarray(full.frame)[::3, ::3]  # (the edge test and the crop judge on each
+    seen = np.isfinite(frame[..., 2])  # grid's own neighbours: compare where both kept)
+    both = seen & np.isfinite(every3[..., 2])
+    assert seen.sum() > 1000 and both.sum() > 0.9 * seen.sum()
+    np.testing.assert_array_equal(frame[both], every3[both])
+    rows, cols = np.nonzero(seen)
+    u, v, _ = Kg.project(frame[seen].astype(np.float64))
+    assert np.abs(u - cols).max() < 0.6 and np.abs(v - rows).max() < 0.6
+    # the image's intrinsics (fitted, on a step of INTRINSICS_STEP_PX) scaled, not refitted
+    for value in (Kg.fx, Kg.fy, Kg.cx, Kg.cy):
+        assert abs(value * 3 / INTRINSICS_STEP_PX - round(value * 3 / INTRINSICS_STEP_PX)) \
+            < 1e-9, Kg
+    # the sensor model in the grid's pixels: every ray point weighed, the prior's lengths /3
+    assert obs.sensor is not None and obs.sensor.spacing_px == 1.0
+    assert obs.sensor.independent_px == pytest.approx(full.sensor.independent_px / 3)
+    # the ray points' budget still strides the grid's pixels on top
+    tight = PipelineConfig.model_validate(
+        {"filters": {"budget": {"pixels": budget, "ray_points": len(obs.ray_points) // 4}}})
+    strided = observe(scene.frames, scene.T_base_camera, region, tight)
+    assert len(strided.ray_points) <= len(obs.ray_points) // 4
+    assert strided.sensor.spacing_px >= 2.0
+    assert strided.sensor.inflation <= obs.sensor.inflation
+
+
+def test_a_decimated_megapixel_scene_aligns(zivid) -> None:
+    scene, part = zivid
+    res = run_alignment(part, scene.frames, scene.T_base_camera, _cfg())
+    assert "decimate" in res.timings_ms
+    assert res.accepted, [r.as_json() for r in res.reasons]
+    V = np.asarray(part.vertices)
+    err = np.linalg.norm(V @ (res.correction[:3, :3] - scene.C_true[:3, :3]).T
+                         + res.correction[:3, 3] - scene.C_true[:3, 3], axis=1)
+    assert err.mean() < 0.3e-3 and err.max() < 1.0e-3, err
