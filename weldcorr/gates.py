@@ -206,8 +206,8 @@ def _search_reasons(result: RegistrationResult) -> list[Reason]:
     if not s.cut:
         return []
     return [Reason(Code.SEARCH_CUT,
-                   f"the global search stopped after {s.spent_s:.2f} s (its budget, "
-                   f"global_init.max_search_s, is {s.budget_s:g} s) with {s.starts} starts "
+                   f"the global search stopped after {s.spent_s:.2f} s of CPU time (its "
+                   f"budget, global_init.max_search_s, is {s.budget_s:g} s) with {s.starts} starts "
                    "fitted and others left untried: no pose the gates accept was found in time",
                    {"value_s": s.spent_s, "limit_s": s.budget_s, "starts": s.starts})]
 

@@ -68,9 +68,10 @@ class GlobalInitConfig(BaseModel):
     )
     max_search_s: float = Field(
         default=1.5, ge=0.0, le=600.0,
-        description="no further search, RANSAC attempt or start is begun once the search has "
-        "run this long (wall-clock s); the result is then refused with search_cut unless a "
-        "start already passed (0: no limit)",
+        description="no further search, RANSAC attempt or start is begun, nor a start refined, "
+        "once the search has used this much CPU time of the aligning thread (s; on an idle "
+        "machine about its wall-clock time, on a loaded one the same starts are tried); the "
+        "result is then refused with search_cut unless a start already passed (0: no limit)",
     )
     voxel_m: float = Field(default=0.005, gt=0.0, description="down-sampling before features")
     normal_radius_m: float = Field(default=0.015, gt=0.0)

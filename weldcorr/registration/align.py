@@ -177,7 +177,7 @@ class _Search:
         results; stops at the first the gates accept."""
         pb, accept = self.pb, self.accept
         best_rough, spent_ms, repeats = -1.0, [], 0  # spent_ms: by the searches so far
-        clock = _Clock(time.perf_counter(), pb.cfg.global_init.max_search_s)
+        clock = _Clock(pb.cfg.global_init.max_search_s)
         fitted = 0
         for source, T_g in _global_starts(pb, up, spent_ms, clock):
             if clock.over():
@@ -194,6 +194,7 @@ class _Search:
             # refine the promising candidates, and always the best so far (a model seen from
             # one side, such as a 360-degree scan, never reaches a high fitness)
             refine = rough >= pb.cfg.global_init.polish_min_fitness or rough > best_rough
+            refine = refine and not clock.over()  # out of time: judged as it is
             best_rough = max(best_rough, rough)
             cand = finish(self.polished(fit, refine), self.tree, pb,
                           f"{source}+{pb.cfg.local.backend}", True, best.timings_ms)
@@ -204,12 +205,12 @@ class _Search:
         if repeats:
             log.info("global search: %d starts met a pose already judged (not judged again)",
                      repeats)
-        spent_s = time.perf_counter() - clock.start
+        spent_s = clock.spent_s()
         if clock.cut:
-            log.warning("global search cut after %.2f s (global_init.max_search_s %g s): %d "
-                        "starts fitted, starts left untried", spent_s, clock.budget_s, fitted)
+            log.warning("global search cut after %.2f CPU s (global_init.max_search_s %g s): "
+                        "%d starts fitted, starts left untried", spent_s, clock.budget_s, fitted)
         else:
-            log.info("global search done in %.2f s: %d starts fitted", spent_s, fitted)
+            log.info("global search done in %.2f CPU s: %d starts fitted", spent_s, fitted)
         report = GlobalSearch(SearchState.CUT if clock.cut else SearchState.DONE, fitted,
                               spent_s, clock.budget_s)
         # the time since the local result: the searches that gave the starts, the figures of
@@ -224,16 +225,24 @@ class _Search:
 
 
 class _Clock:
-    """The global search's time budget: ``over()`` once ``budget_s`` (0: none) has passed
-    since ``t_start`` (``time.perf_counter``), which also marks the search ``cut``."""
+    """The global search's time budget: ``over()`` once the search has used ``budget_s`` (0:
+    none) of this thread's CPU time (``time.thread_time``), which also marks it ``cut``. CPU
+    time, not wall-clock time: the same capture tries the same starts on a loaded machine
+    (where other work would stretch the wall-clock time); on an idle one they are about the
+    same (the search's multi-threaded parts, Open3D's RANSAC and normals, count only with
+    the calling thread's share)."""
 
-    def __init__(self, t_start: float, budget_s: float) -> None:
-        self.start, self.budget_s = t_start, float(budget_s)
-        self.deadline = t_start + budget_s if budget_s > 0 else None
+    def __init__(self, budget_s: float) -> None:
+        self.start, self.budget_s = time.thread_time(), float(budget_s)
+        self.deadline = self.start + budget_s if budget_s > 0 else None
         self.cut = False
 
+    def spent_s(self) -> float:
+        """CPU seconds the search has used so far."""
+        return time.thread_time() - self.start
+
     def over(self) -> bool:
-        if self.deadline is not None and time.perf_counter() >= self.deadline:
+        if self.deadline is not None and time.thread_time() >= self.deadline:
             self.cut = True
         return self.cut
 

@@ -53,7 +53,7 @@ def global_candidates(
     deadline: float | None = None,
 ) -> list[np.ndarray]:
     """Rough model-to-scene poses (4x4 corrections), one per RANSAC attempt, best first; no
-    attempt after the first is begun past ``deadline`` (``time.perf_counter``; None: none)."""
+    attempt after the first is begun past ``deadline`` (``time.thread_time``; None: none)."""
     import open3d as o3d
 
     reg = o3d.pipelines.registration
@@ -69,7 +69,7 @@ def global_candidates(
         return []
     found = []
     for attempt in range(cfg.attempts):
-        if attempt and deadline is not None and time.perf_counter() >= deadline:
+        if attempt and deadline is not None and time.thread_time() >= deadline:
             log.info("RANSAC: %d of %d attempts, the search's time is up", attempt, cfg.attempts)
             break
         o3d.utility.random.seed(cfg.seed + attempt)

@@ -149,7 +149,8 @@ class SearchState(StrEnum):
 @dataclass(frozen=True)
 class GlobalSearch:
     """What the global search of one registration did: ``state``, the starts it fitted
-    (``starts``), the time it ran (``spent_s``) and its budget (``budget_s``; 0: none)."""
+    (``starts``), the CPU time of the aligning thread it used (``spent_s``) and its budget
+    (``budget_s``; 0: none)."""
 
     state: SearchState = SearchState.NOT_RUN
     starts: int = 0
