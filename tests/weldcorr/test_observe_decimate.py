@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from cad.camera import default_camera_pose
+from cad.camera import Intrinsics, default_camera_pose
 from cad.camera_presets import PRESETS
 from cad.scene import load_scene, write_scene
 from weldcorr.config.pipeline import BudgetConfig, PipelineConfig
 from weldcorr.filters.image_decimate import PixelGrid
 from weldcorr.observe import PartRegion, StageTimer, observe
-from weldcorr.part_model import INTRINSICS_STEP_PX, PartModel
+from weldcorr.observe_budget import pixel_grid
+from weldcorr.part_model import INTRINSICS_STEP_PX, PartModel, intrinsics_for
 from weldcorr.pipeline import run_alignment
 
 
@@ -47,6 +48,41 @@ def test_the_budget_is_validated_and_leaves_sub_megapixel_cameras_alone() -> Non
     for name in ("kinect_v2", "azure_kinect_nfov", "d435"):
         K = PRESETS[name].intrinsics
         assert K.width * K.height <= default, name
+
+
+def _plane_frame(K: Intrinsics) -> np.ndarray:
+    """An organized frame of a plane 0.7 m in front of the camera, tilted 30 degrees."""
+    v, u = np.mgrid[0:K.height, 0:K.width].astype(np.float64)
+    d = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u)], axis=-1)
+    n = np.array([0.0, 0.5, np.sqrt(0.75)])
+    return (d * (0.7 * n[2] / (d @ n))[..., None]).astype(np.float32)
+
+
+def test_the_config_follows_the_grid() -> None:
+    K = Intrinsics(1944, 1200, 1731.2, 1730.4, 975.3, 601.7, 0.3, 2.0)
+    frame = _plane_frame(K)
+    cam = {"width": K.width, "height": K.height, "fx": K.fx, "fy": K.fy, "cx": K.cx,
+           "cy": K.cy}
+    fitted = PipelineConfig.model_validate({"sensor": {"correlation_px": 3.0}})
+    configured = PipelineConfig.model_validate(
+        {"model": {"camera": {**cam, "from_frames": False}}})
+    assert pixel_grid([frame], None, None, _cfg(0)) is None
+    assert pixel_grid([frame[:600, :700]], None, None, fitted) is None  # within the budget
+    grid, cfg = pixel_grid([frame, frame], None, None, fitted)
+    assert grid == PixelGrid(3, 1200, 1944)
+    c = cfg.model.camera  # the fit to the image, on a step of INTRINSICS_STEP_PX, scaled
+    assert (c.width, c.height) == (648, 400)
+    step = INTRINSICS_STEP_PX
+    assert c.fx == pytest.approx(round(K.fx / step) * step / 3)
+    assert c.cy == pytest.approx(round(K.cy / step) * step / 3)
+    assert cfg.sensor.correlation_px == pytest.approx(1.0)
+    assert cfg.sensor.independent_px == pytest.approx(1 / 3)
+    # the fit to the grid's pixels snaps to them: the same intrinsics for every capture
+    Kg = intrinsics_for(c, grid.of(frame))
+    assert (Kg.fx, Kg.fy, Kg.cx, Kg.cy) == (c.fx, c.fy, c.cx, c.cy)
+    _, cfg = pixel_grid([frame], None, None, configured)  # configured: scaled exactly
+    c = cfg.model.camera
+    assert (c.fx, c.fy, c.cx, c.cy) == pytest.approx((K.fx / 3, K.fy / 3, K.cx / 3, K.cy / 3))
 
 
 def test_a_capture_within_the_budget_is_bit_identical(tmp_path) -> None:
