@@ -178,7 +178,7 @@ class _Search:
         pb, accept = self.pb, self.accept
         best_rough, spent_ms, repeats = -1.0, [], 0  # spent_ms: by the searches so far
         clock = _Clock(pb.cfg.global_init.max_search_s)
-        fitted = 0
+        fitted, found = 0, False
         for source, T_g in _global_starts(pb, up, spent_ms, clock):
             if clock.over():
                 break
@@ -193,25 +193,28 @@ class _Search:
             log.debug("%s start: fitness %.3f after the local ICP", source, rough)
             # refine the promising candidates, and always the best so far (a model seen from
             # one side, such as a 360-degree scan, never reaches a high fitness)
-            refine = rough >= pb.cfg.global_init.polish_min_fitness or rough > best_rough
-            refine = refine and not clock.over()  # out of time: judged as it is
+            promising = rough >= pb.cfg.global_init.polish_min_fitness
+            # out of time, only a promising start is still refined (the search ends after it)
+            refine = promising or (rough > best_rough and not clock.over())
             best_rough = max(best_rough, rough)
             cand = finish(self.polished(fit, refine), self.tree, pb,
                           f"{source}+{pb.cfg.local.backend}", True, best.timings_ms)
             if better(cand, best, accept):
                 best = cand
             if accept is not None and accept(best):
+                found = True
                 break
         if repeats:
             log.info("global search: %d starts met a pose already judged (not judged again)",
                      repeats)
         spent_s = clock.spent_s()
-        if clock.cut:
+        cut = clock.cut and not found
+        if cut:
             log.warning("global search cut after %.2f CPU s (global_init.max_search_s %g s): "
                         "%d starts fitted, starts left untried", spent_s, clock.budget_s, fitted)
         else:
             log.info("global search done in %.2f CPU s: %d starts fitted", spent_s, fitted)
-        report = GlobalSearch(SearchState.CUT if clock.cut else SearchState.DONE, fitted,
+        report = GlobalSearch(SearchState.CUT if cut else SearchState.DONE, fitted,
                               spent_s, clock.budget_s)
         # the time since the local result: the searches that gave the starts, the figures of
         # the result kept, and everything else done with the starts (ICP, refinements,
