@@ -128,6 +128,31 @@ def returns_per_pixel(scene, T: np.ndarray, points: np.ndarray, normals: np.ndar
     return np.clip(p, 0.0, 1.0)
 
 
+def beside_step(scene, T: np.ndarray, K, rows: np.ndarray, cols: np.ndarray,
+                normals: np.ndarray, plane_m: np.ndarray, step_m: float,
+                support_z_m: float) -> np.ndarray:
+    """Which pixels (``rows``, ``cols``; their hits' ``normals`` and the distances
+    ``plane_m`` of the camera from their tangent planes, camera at ``T``) lie beside a depth
+    step, as the ray fit judges them (``weldcorr.registration.rays.beside_step``): a
+    4-neighbour pixel whose ray meets the part farther than the pixel's own plane, continued
+    along it, by more than ``step_m``. A neighbour that misses the part sees the horizontal
+    plane the part rests on (``support_z_m``, its lowest point), or nothing."""
+    from cad.raycast import cast
+
+    step = np.zeros(len(rows), dtype=bool)
+    o = T[:3, 3]
+    for du, dv in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        d = K.pixel_rays((cols + du).astype(float), (rows + dv).astype(float)) @ T[:3, :3].T
+        t, _, _ = cast(scene, o.astype(np.float32), d.astype(np.float32))
+        t = np.asarray(t, dtype=float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            floor = np.where(d[:, 2] < 0, (support_z_m - o[2]) / d[:, 2], np.inf)
+            t = np.where(np.isfinite(t), t, floor)
+            beyond = t - plane_m / np.abs(np.einsum("ij,ij->i", normals, d))
+        step |= ~(beyond <= step_m)  # NaN and inf too
+    return step
+
+
 def pixel_information(mesh: trimesh.Trimesh, C: np.ndarray, T_base_camera: np.ndarray,
                       preset, sensor: SensorSpec, frames: int, limits: Limits,
                       max_rays: int = MAX_RAYS) -> PixelInformation:
@@ -167,6 +192,10 @@ def pixel_information(mesh: trimesh.Trimesh, C: np.ndarray, T_base_camera: np.nd
     keep = cos > math.cos(math.radians(limits.max_incidence_deg))
     idx = np.flatnonzero(hit)[keep]
     n, d, th, cos = n[keep], d[keep], th[keep], cos[keep]
+    if limits.step_m > 0 and len(idx):  # the ray fit leaves these pixels out
+        flat = ~beside_step(scene, T_local, K, rows[idx], cols[idx], n, th * cos,
+                            limits.step_m, float(V0[:, 2].min()))
+        idx, n, d, th, cos = idx[flat], n[flat], d[flat], th[flat], cos[flat]
     incidence = np.arccos(np.clip(cos, 0.0, 1.0))
     z = th * rays_cam[idx, 2]  # depth along the optical axis
     points_local = T_local[:3, 3] + th[:, None] * d

@@ -109,13 +109,15 @@ class Limits:
     frame_floor: float = 0.07
     floor_from_frames: int = 5
     ray_budget: int = 32000
+    step_m: float = 0.01  # the ray fit leaves out pixels beside a depth step of more (0: none)
 
     @classmethod
     def from_pipeline(cls, cfg) -> Limits:
         rays = cfg.registration.rays
         budget = getattr(getattr(cfg.filters, "budget", None), "ray_points", 0)
         return cls(cfg.gates.max_uncertainty_mm, cfg.gates.max_uncertainty_deg,
-                   rays.max_incidence_deg, rays.frame_floor, rays.floor_from_frames, budget)
+                   rays.max_incidence_deg, rays.frame_floor, rays.floor_from_frames, budget,
+                   rays.step_m)
 
 
 def load_part(part: str, units: str = "mm") -> PlanPart:

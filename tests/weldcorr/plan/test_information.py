@@ -106,6 +106,27 @@ def test_second_view_shadows_cost_pixels_behind_a_step():
     assert 150 < mono.pixels - stereo.pixels < 1500
 
 
+def test_pixels_beside_a_depth_step_are_left_out_as_the_ray_fit_leaves_them():
+    preset = camera_preset("kinect_v2")
+    block = trimesh.creation.box((0.06, 0.06, 0.10))  # 10 cm above the plane it rests on
+    block.apply_translation((0.8, 0.0, 0.05))
+    T = _above(0.6)
+    keep = pixel_information(block, np.eye(4), T, preset, INDEPENDENT, 5, Limits(step_m=0.0))
+    fit = pixel_information(block, np.eye(4), T, preset, INDEPENDENT, 5, Limits())
+    # the top face's outer ring of pixels sees the floor 10 cm down beside it: a 60 mm square
+    # at 1.6-1.7 mm per pixel has about 36 x 4 pixels on its border, and nothing else steps
+    top = keep.J[:, 5] > 0.99
+    lost = int(top.sum()) - int(np.count_nonzero(fit.J[:, 5] > 0.99))
+    assert 100 < lost < 250
+    assert fit.pixels < keep.pixels and fit.H[5, 5] < keep.H[5, 5]
+    # a plate 2 mm thick on the floor (a step under step_m beside it): no pixel is lost
+    slab = _slab(0.06, 0.002)
+    flat = pixel_information(slab, np.eye(4), _above(0.69), preset, INDEPENDENT, 5, Limits())
+    full = pixel_information(slab, np.eye(4), _above(0.69), preset, INDEPENDENT, 5,
+                             Limits(step_m=0.0))
+    assert flat.pixels == full.pixels > 900
+
+
 def test_a_part_beyond_the_image_is_not_in_view():
     preset = camera_preset("zivid2_m70")
     mesh = _slab(0.6)  # wider than the view at 0.3 m
