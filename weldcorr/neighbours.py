@@ -42,6 +42,16 @@ class NearestIndex:
             raise ValueError(f"NearestIndex.query: k must be at least 1, got {k}")
         q = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
         m, n, have = len(q), len(self.data), min(k, len(self.data))
+        if have == k and m and np.isfinite(q).all():
+            # the common case (the ICP's): every query finite, k neighbours to be had; the
+            # answers need no padding, only the ones at the bound or beyond marked missing
+            found, d2 = self._nns.knn_search(o3d.core.Tensor(q), k)
+            d = np.sqrt(d2.numpy().reshape(m, k)).astype(np.float64, copy=False)
+            idx = found.numpy().reshape(m, k).astype(np.intp)
+            far = ~(d < distance_upper_bound)
+            if far.any():
+                d[far], idx[far] = np.inf, n
+            return (d[:, 0], idx[:, 0]) if k == 1 else (d, idx)
         d = np.full((m, k), np.inf)
         idx = np.full((m, k), n, dtype=np.intp)
         ok = np.isfinite(q).all(axis=1)

@@ -63,3 +63,19 @@ def test_non_finite_queries_have_no_neighbour_and_non_finite_data_is_refused(clo
     bad[7, 1] = np.nan
     with pytest.raises(ValueError, match="must be finite"):
         NearestIndex(bad)
+
+
+@pytest.mark.parametrize("k", [1, 4])
+@pytest.mark.parametrize("bound", [np.inf, 0.006])
+def test_all_finite_queries_get_the_same_bits_as_the_padded_path(clouds, k, bound):
+    """Every query finite (the fast path) answers bit for bit as the rows of a query that
+    also holds a NaN point (the general, padded path)."""
+    data, queries = clouds
+    index = NearestIndex(data)
+    d, i = index.query(queries, k=k, distance_upper_bound=bound)
+    mixed = np.vstack([queries, [[np.nan, 0.0, 0.0]]])
+    d_ref, i_ref = index.query(mixed, k=k, distance_upper_bound=bound)
+    assert d.dtype == d_ref.dtype and i.dtype == i_ref.dtype
+    np.testing.assert_array_equal(d, d_ref[:-1])
+    np.testing.assert_array_equal(i, i_ref[:-1])
+    assert d.tobytes() == d_ref[:-1].tobytes()
