@@ -19,9 +19,11 @@ def skew(v: np.ndarray) -> np.ndarray:
     )
 
 
-def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross products of two (N, 3) arrays; ``np.cross`` without its axis handling."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+def cross_rows(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Row-wise cross products of two (N, 3) arrays; ``np.cross`` without its axis handling.
+    ``out``: an (N, 3) array (or view) to write them into."""
+    if out is None:
+        out = np.empty(np.broadcast_shapes(a.shape, b.shape))
     out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
     out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
     out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]

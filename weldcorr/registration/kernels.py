@@ -33,3 +33,16 @@ def cost(kind: str, r: np.ndarray, c: float) -> float:
     else:
         raise ValueError(f"unknown robust kernel {kind!r}")
     return float(np.sum(rho))
+
+
+def weights_and_cost(kind: str, r: np.ndarray, c: float) -> tuple[np.ndarray, float]:
+    """``weights(kind, r, c)`` and ``cost(kind, r, c)`` together, bit for bit: Tukey's share
+    their 1 - (r/c)^2; the other kernels are computed as the two functions do."""
+    if kind != "tukey":
+        return weights(kind, r, c), cost(kind, r, c)
+    a = np.abs(r)
+    inside = a < c
+    t = 1.0 - (a / c) ** 2
+    w = np.where(inside, t ** 2, 0.0)
+    rho = np.where(inside, (c * c / 6.0) * (1.0 - t ** 3), c * c / 6.0)
+    return w, float(np.sum(rho))

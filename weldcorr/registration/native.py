@@ -65,16 +65,22 @@ def _cost(kind, c, r_pl, e, w_p2p):
     return total
 
 
-def _normal_equations(p, n, q, r_pl, e, kind, c, w_p2p):
-    """Gauss-Newton H and g for the left increment (omega, v)."""
-    w = kernels.weights(kind, r_pl, c)
-    J = np.hstack([cross_rows(q, n), n])  # d r_pl / d(omega, v), normals rotating with the model
+def _normal_equations(p, n, q, r_pl, e, kind, c, w_p2p, w=None, wp=None):
+    """Gauss-Newton H and g for the left increment (omega, v). ``w``, ``wp``: the kernel's
+    weights of ``r_pl`` and of the lengths of ``e`` (times ``w_p2p``), where already known."""
+    if w is None:
+        w = kernels.weights(kind, r_pl, c)
+    # d r_pl / d(omega, v), normals rotating with the model: [q x n, n]
+    J = np.empty((len(n), 6))
+    cross_rows(q, n, out=J[:, :3])
+    J[:, 3:] = n
     Jw = J * w[:, None]
     H = J.T @ Jw
     g = Jw.T @ r_pl
     if w_p2p > 0.0:
         # d e / d(omega, v) = [-[p]x, I]; with [p]x^T [p]x = |p|^2 I - p p^T in closed form.
-        wp = w_p2p * kernels.weights(kind, row_norms(e), c)
+        if wp is None:
+            wp = w_p2p * kernels.weights(kind, row_norms(e), c)
         pw = p * wp[:, None]
         sum_s = skew(pw.sum(axis=0))
         H[:3, :3] += np.eye(3) * float(np.einsum("ij,ij->", pw, p)) - pw.T @ p
@@ -108,17 +114,26 @@ def _run_level(model, tree: NearestIndex, T, level: LevelConfig, cfg: LocalConfi
             ray = viewpoint - p
             ok &= np.einsum("ij,ij->i", n_now, ray) > max_cos * row_norms(ray)
         if QN is not None:  # pairs whose surfaces disagree in direction are not the same surface
-            cos = np.abs(np.einsum("ij,ij->i", n_now, QN[np.minimum(idx, len(Q) - 1)]))
+            cos = np.abs(np.einsum("ij,ij->i", n_now, QN.take(np.minimum(idx, len(Q) - 1),
+                                                              axis=0)))
             ok &= cos >= cfg_cos(solver)
         if np.count_nonzero(ok) < 6:
             log.debug("level voxel=%.4f: only %d pairs", level.voxel_m, np.count_nonzero(ok))
             return T, it, False
-        Pk, Nk, q = P[ok], N[ok], Q[idx[ok]]
+        # the pairs by index: ``take`` selects the same rows as a boolean mask, faster
+        sel = np.flatnonzero(ok)
+        Pk, Nk, q = P.take(sel, axis=0), N.take(sel, axis=0), Q.take(idx.take(sel), axis=0)
         p, n, r_pl, e = _residuals(Pk, Nk, q, T, w_p2p)
-        H, g, used = _normal_equations(p, n, q, r_pl, e, kind, c, w_p2p)
+        # the kernel's weights and cost of the same residuals, computed once (= _cost)
+        w, base = kernels.weights_and_cost(kind, r_pl, c)
+        wp = None
+        if w_p2p > 0.0:
+            w_e, cost_e = kernels.weights_and_cost(kind, row_norms(e), c)
+            wp = w_p2p * w_e
+            base += w_p2p * cost_e
+        H, g, used = _normal_equations(p, n, q, r_pl, e, kind, c, w_p2p, w, wp)
         if used < 6:
             return T, it, False
-        base = _cost(kind, c, r_pl, e, w_p2p)
         diag = np.diag(np.diag(H)) + 1e-12 * np.eye(6)
         for _ in range(10):
             try:
@@ -248,7 +263,9 @@ def register_native(
             runs = [_run_level((P, N), tree, T_s, level, cfg, solver, None, view)
                     for T_s in start_poses(P0, Q0, T, cfg)]
             radius = max(level.voxel_m, cfg.start_inlier_m)
-            scores = [_coarse_score(P, tree, run[0], radius) for run in runs]
+            # one start needs no score: argmax of one is it
+            scores = ([_coarse_score(P, tree, run[0], radius) for run in runs]
+                      if len(runs) > 1 else [0])
             T, its, converged = runs[int(np.argmax(scores))]
             its = sum(run[1] for run in runs)
             log.debug("coarse starts scored %s", scores)
