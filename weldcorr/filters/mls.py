@@ -18,17 +18,25 @@ from weldcorr.neighbours import NearestIndex
 _RIDGE = 1e-9
 
 
-def _weighted_gram(w: np.ndarray, cols: list[np.ndarray]) -> np.ndarray:
+def _weighted_gram(w: np.ndarray, cols: list[np.ndarray | None]) -> np.ndarray:
     """(N, m, m) matrices sum_k w[n, k] cols[i][n, k] cols[j][n, k], by elementwise products.
 
-    Faster than batched matmul or eigen-solvers on many tiny matrices.
+    A column given as None is all ones: a product with it is the other factor itself (x * 1
+    is x, bit for bit), so it is not formed. Faster than batched matmul or eigen-solvers on
+    many tiny matrices.
     """
     m = len(cols)
     G = np.empty((w.shape[0], m, m))
-    wc = [w * col for col in cols]
+    wc = [w if col is None else w * col for col in cols]
     for i in range(m):
         for j in range(i, m):
-            G[:, i, j] = G[:, j, i] = (wc[i] * cols[j]).sum(axis=1)
+            if cols[j] is None:
+                prod = wc[i]
+            elif cols[i] is None:
+                prod = wc[j]
+            else:
+                prod = wc[i] * cols[j]
+            G[:, i, j] = G[:, j, i] = prod.sum(axis=1)
     return G
 
 
@@ -100,7 +108,7 @@ def mls_smooth(
     dist, idx = dist.reshape(N, k), idx.reshape(N, k)
     found = np.isfinite(dist)
     padded = np.vstack([S, np.zeros((1, 3))])  # missing neighbours index len(S)
-    Q = padded[idx]  # (N, k, 3)
+    Q = padded.take(idx, axis=0)  # (N, k, 3)
     w = np.where(found, np.exp(-(np.where(found, dist, 0.0) / radius_m) ** 2), 0.0)
     count = found.sum(axis=1)
 
@@ -118,14 +126,15 @@ def mls_smooth(
     quad = (order == 2) & (count >= max(min_neighbors, 6))
     q = quad[:, None]
     zero = np.zeros_like(x)
-    basis = [np.ones_like(x), x, y, np.where(q, x * x, zero), np.where(q, x * y, zero),
-             np.where(q, y * y, zero)]  # the quadratic columns are zero for plane fits
+    # None: the column of ones; the quadratic columns are zero for plane fits
+    basis = [None, x, y, np.where(q, x * x, zero), np.where(q, x * y, zero),
+             np.where(q, y * y, zero)]
     A = _weighted_gram(w, basis)
     scale = np.maximum(np.trace(A, axis1=1, axis2=2), 1e-300)
     A += (_RIDGE * scale)[:, None, None] * np.eye(6)
     A[~quad, 3:, 3:] += np.eye(3)  # pin the unused quadratic coefficients at zero
     wz = w * z
-    rhs = np.stack([(wz * col).sum(axis=1) for col in basis], axis=1)
+    rhs = np.stack([(wz if col is None else wz * col).sum(axis=1) for col in basis], axis=1)
     coef = np.linalg.solve(A, rhs[..., None])[..., 0]
 
     out = o + coef[:, 0:1] * n
