@@ -209,12 +209,15 @@ def _local_plane(z: np.ndarray, valid: np.ndarray, w: int,
                                      ("uv", u * v * m), ("vv", v * v * m), ("z", zc),
                                      ("uz", u * zc), ("vz", v * zc), ("zz", zc * zc))}
     enough = valid & (S["1"] >= min_share)
-    A = np.stack([np.stack([S["1"], S["u"], S["v"]], -1), np.stack([S["u"], S["uu"], S["uv"]], -1),
-                  np.stack([S["v"], S["uv"], S["vv"]], -1)], -2)[enough]
-    b = np.stack([S["z"], S["uz"], S["vz"]], -1)[enough]
+    S = {k: x[enough] for k, x in S.items()}  # the sums of the fitted pixels only
+    A = np.empty((len(S["1"]), 3, 3))
+    for r, row in enumerate((("1", "u", "v"), ("u", "uu", "uv"), ("v", "uv", "vv"))):
+        for c, key in enumerate(row):
+            A[:, r, c] = S[key]
+    b = np.stack([S["z"], S["uz"], S["vz"]], -1)
     beta = np.linalg.solve(A, b[..., None])[..., 0]
-    n = S["1"][enough] * w * w
-    rss = (S["zz"][enough] - np.einsum("ij,ij->i", beta, b)) * w * w
+    n = S["1"] * w * w
+    rss = (S["zz"] - np.einsum("ij,ij->i", beta, b)) * w * w
     res = np.full(z.shape, np.nan)
     rms = np.full(z.shape, np.nan)
     fit = beta[:, 0] + beta[:, 1] * u[enough] + beta[:, 2] * v[enough]
