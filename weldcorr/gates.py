@@ -107,12 +107,17 @@ def _fit_reasons(result: RegistrationResult, cfg: GatesConfig,
                  limits: GateLimits) -> list[Reason]:
     """Fitness and inlier RMSE against their limits."""
     reasons = []
-    if not _finite(result.fitness):
+    fitness, hidden = judged_fitness(result, cfg)
+    if not _finite(fitness):
         reasons.append(Reason(Code.FITNESS, "fitness is not a number"))
-    elif result.fitness < cfg.min_fitness:
+    elif fitness < cfg.min_fitness:
+        over = ("" if hidden is None else f" over the {100 * (1 - hidden):.0f} % of the "
+                "model points no scene point hides")
+        figures = {"value": fitness, "limit": cfg.min_fitness}
+        if hidden is not None:
+            figures["hidden_share"] = hidden
         reasons.append(Reason(Code.FITNESS,
-                              f"fitness {result.fitness:.3f} < min {cfg.min_fitness:g}",
-                              {"value": result.fitness, "limit": cfg.min_fitness}))
+                              f"fitness {fitness:.3f}{over} < min {cfg.min_fitness:g}", figures))
     if not _finite(result.rmse_m):
         reasons.append(Reason(Code.RMSE, "inlier RMSE is not a number"))
     elif result.rmse_m * 1e3 > limits.max_rmse_mm:
@@ -125,6 +130,17 @@ def _fit_reasons(result: RegistrationResult, cfg: GatesConfig,
         reasons.append(Reason(Code.RMSE, f"inlier RMSE {result.rmse_m * 1e3:.2f} mm > max "
                               f"{limits.max_rmse_mm:.3g} mm{why}", figures))
     return reasons
+
+
+def judged_fitness(result: RegistrationResult, cfg: GatesConfig) -> tuple[float, float | None]:
+    """The fitness the gate judges and the hidden share it was judged with (None: over every
+    counted model point, as ``result.fitness``): over those no scene point hides from the
+    camera where some are hidden, but no more than ``cfg.max_hidden_share`` of them."""
+    hidden, visible = result.hidden_share, result.visible_fitness
+    if (cfg.max_hidden_share > 0 and _finite(hidden) and _finite(visible)
+            and _finite(result.fitness) and 0 < hidden <= cfg.max_hidden_share):
+        return float(visible), float(hidden)
+    return result.fitness, None
 
 
 def _constraint_reasons(c, limits: GateLimits) -> list[Reason]:

@@ -217,3 +217,37 @@ def test_uncertain_only_names_a_refusal_that_more_frames_may_lift():
     for u in (Uncertainty(math.inf, math.inf, math.inf), Uncertainty.unknown()):
         v = evaluate(replace(_result(), uncertainty=u), cfg)
         assert not v.accepted and not v.uncertain_only
+
+
+def _partly_hidden(fitness: float, visible: float, hidden: float) -> RegistrationResult:
+    import dataclasses
+
+    return dataclasses.replace(_result(fitness=fitness), visible_fitness=visible,
+                               hidden_share=hidden)
+
+
+def test_fitness_behind_a_clamp_is_judged_over_what_the_camera_can_see():
+    # a correct structured-light fit with 18 % of its samples behind a clamp: 0.62 over all,
+    # 0.75 over the visible ones
+    res = _partly_hidden(0.62, 0.75, 0.18)
+    assert evaluate(res, GatesConfig()).accepted
+    off = evaluate(res, GatesConfig(max_hidden_share=0.0))
+    assert [r.code for r in off.reasons] == ["fitness"]
+    # visible samples matched too poorly: refused, saying over what share it was judged
+    low = evaluate(_partly_hidden(0.55, 0.66, 0.18), GatesConfig())
+    assert [r.code for r in low.reasons] == ["fitness"]
+    assert low.reasons[0].figures["hidden_share"] == 0.18
+    assert "82 %" in low.reasons[0].message
+
+
+def test_a_part_half_hidden_is_judged_over_all_its_samples():
+    # half behind a panel: whatever the visible half matches, the fitness over all counts
+    res = _partly_hidden(0.46, 0.92, 0.5)
+    verdict = evaluate(res, GatesConfig())
+    assert [r.code for r in verdict.reasons] == ["fitness"]
+    assert "hidden_share" not in verdict.reasons[0].figures
+    # just over the share: the same
+    assert not evaluate(_partly_hidden(0.6, 0.85, 0.26), GatesConfig()).accepted
+    # a non-finite visible fitness falls back to the fitness (which fails closed when NaN)
+    assert not evaluate(_partly_hidden(float("nan"), 0.9, 0.1), GatesConfig()).accepted
+    assert not evaluate(_partly_hidden(0.6, float("nan"), 0.1), GatesConfig()).accepted

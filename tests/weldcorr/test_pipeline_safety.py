@@ -157,6 +157,8 @@ def test_a_clamps_shadow_does_not_flatten_the_peak_of_a_held_fit(tmp_path):
     result, err = run(PipelineConfig.model_validate(wide))
     assert result.accepted and err < 0.3e-3, (err, result.reasons)
     assert result.peak.hidden > 20 and result.peak.gain < -0.005, result.peak
+    # the fitness gate judges the samples no scene point hides (gates.max_hidden_share)
+    assert result.peak.hidden / (result.peak.hidden + result.peak.probed) < 0.25
     counted = PipelineConfig.model_validate({**wide, "registration": {
         "peak": {"hidden_margin_m": 0.0}}})
     flat, err_flat = run(counted)
@@ -191,3 +193,4 @@ def test_pixels_beside_a_step_the_camera_did_not_see_stay_out_of_the_ray_fit(tmp
     err = vertex_errors(part.vertices, C_GUSSET, result.correction)
     assert result.accepted, result.reasons
     assert err.mean() < 0.3e-3 and err.max() < 1e-3, (err.mean(), err.max())
+

@@ -26,6 +26,13 @@ class GatesConfig(BaseModel):
     max_rotation_deg: float = Field(default=60.0, gt=0.0)
     min_fitness: float = Field(default=0.7, ge=0.0, le=1.0,
                                description="share of model points matched within tolerance")
+    max_hidden_share: float = Field(
+        default=0.25, ge=0.0, lt=0.5,
+        description="min_fitness is judged over the model points no scene point hides from "
+        "the camera (a clamp in front of the part) where at most this share of them is "
+        "hidden; more hidden: over all of them (a part half behind a panel stays refused); "
+        "0: always over all",
+    )
     max_rmse_mm: _Positive | Auto = Field(
         default="auto",
         description="inlier RMS distance; auto: rmse_noise_factor times the capture's measured "

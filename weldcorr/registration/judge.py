@@ -70,13 +70,13 @@ def _probed(moved, tree: NearestIndex, pb: Problem) -> np.ndarray:
 
 
 def _peak(T, P, seen_inliers, tree: NearestIndex, constraint: Constraint,
-          pb: Problem) -> FitnessPeak:
-    """The fitness peak of the fit T over the counted samples ``P`` the probes may count."""
+          pb: Problem, keep: np.ndarray) -> FitnessPeak:
+    """The fitness peak of the fit T over the counted samples ``P`` the probes may count
+    (``keep``: ``_probed``)."""
     tol = probe_tolerance_m(pb.cfg.peak, pb.cfg.quality.fitness_tolerance_m, pb.sensor)
     if tol != pb.cfg.quality.fitness_tolerance_m:
         seen_inliers = inlier_mask(P, tree, T, tol)
     moved = transform(T, P)
-    keep = _probed(moved, tree, pb)
     probed = P[keep]
 
     def inliers_at(T_probe: np.ndarray) -> np.ndarray:  # the probed samples' inliers at a pose
@@ -124,10 +124,16 @@ def finish(done: Polished, tree: NearestIndex, pb: Problem, method: str, used_gl
     constraint = constraint_of_fit(P[facing], N[facing], T, inliers, qc.weak_constraint)
     if constraint.weak and pb.resample is not None:
         constraint = max(constraint, _fresh_constraint(T, tree, pb), key=_least)
-    peak = _peak(T, P[seen], seen_inliers, tree, constraint, pb)
+    # A sample behind a clamp or another part cannot return light either (the gate decides
+    # how many of them it lets go uncounted: gates.max_hidden_share).
+    keep = _probed(transform(T, P[seen]), tree, pb)
+    visible = float(np.mean(seen_inliers[keep])) if keep.any() else float("nan")
+    peak = _peak(T, P[seen], seen_inliers, tree, constraint, pb, keep)
     timings = dict(timings, quality=(time.perf_counter() - t0) * 1e3)
     return RegistrationResult(T, fitness, rmse, constraint, method, fit.iterations, used_global,
-                              timings, fit.converged, centre, peak, done.uncertainty)
+                              timings, fit.converged, centre, peak, done.uncertainty,
+                              visible_fitness=visible,
+                              hidden_share=float(np.mean(~keep)) if len(keep) else float("nan"))
 
 
 def rough_fitness(fit: LocalFit, tree: NearestIndex, pb: Problem) -> float:

@@ -195,6 +195,10 @@ class RegistrationResult:
     peak: FitnessPeak = field(default_factory=FitnessPeak.not_checked)
     uncertainty: Uncertainty = field(default_factory=Uncertainty.not_checked)
     search: GlobalSearch = field(default_factory=GlobalSearch)
+    #: the fitness over the counted model points no scene point hides from the camera at the
+    #: fit (a clamp in front), and the share of them hidden (NaN: not judged; judge.py)
+    visible_fitness: float = float("nan")
+    hidden_share: float = float("nan")
 
     @property
     def translation_m(self) -> float:
