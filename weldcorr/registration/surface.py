@@ -32,6 +32,7 @@ class MeshSurface:
         V = np.asarray(vertices, dtype=np.float64)
         self.vertices = V  # nominal pose, base frame
         self.centre = V.mean(axis=0)  # queries in a centred frame keep float32 precise
+        self._lo, self._hi = V.min(axis=0), V.max(axis=0)  # the box around the mesh
         mesh = o3d.t.geometry.TriangleMesh()
         mesh.vertex.positions = o3d.core.Tensor((V - self.centre).astype(np.float32))
         mesh.triangle.indices = o3d.core.Tensor(np.asarray(faces, dtype=np.int32))
@@ -61,11 +62,23 @@ class MeshSurface:
         return c, n
 
     def near_mask(self, pts: np.ndarray, T: np.ndarray, max_distance_m: float) -> np.ndarray:
-        """Which points (N, 3, base frame) lie within ``max_distance_m`` of the mesh moved by T."""
+        """Which points (N, 3, base frame) lie within ``max_distance_m`` of the mesh moved by T.
+
+        A point outside the mesh's box grown by ``max_distance_m`` (and a margin far above
+        the float32 rounding of the closest points) is farther than that: only the others are
+        asked for their closest surface point, each answer that point's own, so the mask is
+        the one asking every point gives."""
         R, t = T[:3, :3], T[:3, 3]
         q_nom = (pts - t) @ R
-        c, _ = self.closest(q_nom)
-        return np.linalg.norm(q_nom - c, axis=1) < max_distance_m
+        pad = max_distance_m * (1.0 + 1e-6) + 1e-6
+        outside = ((q_nom < self._lo - pad) | (q_nom > self._hi + pad)).any(axis=1)
+        mask = np.zeros(len(q_nom), dtype=bool)
+        ask = np.flatnonzero(~outside)
+        if len(ask):
+            q = q_nom.take(ask, axis=0)
+            c, _ = self.closest(q)
+            mask[ask] = np.linalg.norm(q - c, axis=1) < max_distance_m
+        return mask
 
     def near(self, pts: np.ndarray, T: np.ndarray, max_distance_m: float) -> np.ndarray:
         """The points (N, 3, base frame) within ``max_distance_m`` of the mesh moved by T."""
