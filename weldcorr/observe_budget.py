@@ -41,8 +41,19 @@ def pixel_grid(frames, T_bc, box, cfg: PipelineConfig
     height, width = np.shape(frames[0])[:2]
     if height * width <= budget:  # the whole image fits: no crop to place
         return None
-    K = rough_intrinsics(frames[0], cfg)
-    rows, cols = processed_shape(frames, T_bc, box, cfg, K)
+    return grid_for((height, width), T_bc, box, cfg, rough_intrinsics(frames[0], cfg))
+
+
+def grid_for(shape: tuple[int, int], T_bc, box, cfg: PipelineConfig, K
+             ) -> tuple[PixelGrid, PipelineConfig] | None:
+    """``pixel_grid`` of an image of ``shape`` (rows, columns) whose intrinsics are ``K``
+    (a capture's rough ones; before any capture, the camera's own: ``weldcorr plan``, the
+    service's warm-up)."""
+    height, width = int(shape[0]), int(shape[1])
+    budget = cfg.filters.budget.pixels
+    if budget <= 0 or height * width <= budget:
+        return None
+    rows, cols = processed_shape((height, width), T_bc, box, cfg, K)
     k = decimation_step((rows, cols), budget)
     if k == 1:
         return None

@@ -110,15 +110,16 @@ def _pad_px(cfg: PipelineConfig) -> int:
     return cfg.filters.roi.image_pad_px + (e.dilation + 1 if e.enabled else 0)
 
 
-def processed_shape(frames, T_bc, box, cfg: PipelineConfig, rough=None) -> tuple[int, int]:
-    """(rows, columns) of the area of organized, equal-sized ``frames`` the per-pixel stages
-    will process: the image crop's rectangle, placed with rough intrinsics (``rough``, else
-    ``rough_intrinsics``), where it applies (as ``crop_plan`` decides), else the whole image."""
-    H, W = np.shape(frames[0])[:2]
+def processed_shape(shape: tuple[int, int], T_bc, box, cfg: PipelineConfig,
+                    rough) -> tuple[int, int]:
+    """(rows, columns) of the area of an image of ``shape`` (rows, columns) the per-pixel
+    stages will process: the image crop's rectangle, placed with rough intrinsics (``rough``:
+    ``rough_intrinsics`` of a capture, or the configured camera's before one), where it
+    applies (as ``crop_plan`` decides), else the whole image."""
+    H, W = int(shape[0]), int(shape[1])
     if not cfg.filters.roi.image_crop or T_bc is None or box is None:
         return H, W
-    K = rough if rough is not None else rough_intrinsics(frames[0], cfg)
-    crop = box_crop(*box, T_bc, K, (H, W), _pad_px(cfg))
+    crop = box_crop(*box, T_bc, rough, (H, W), _pad_px(cfg))
     return (H, W) if crop is None or crop.share > _WORTH_SHARE else crop.shape
 
 

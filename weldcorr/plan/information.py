@@ -13,16 +13,21 @@ imager and its projector to see the point (their shadows and their own grazing i
 The pixel adds ``J^T J / sigma_n^2`` with ``J = [h x n, n]`` (h from the part's centre), and
 the inverse of the sum, multiplied by the information inflation of the noise's correlation
 (``weldcorr.sensor.inflation_factor``: correlated pixels do not count as independent), is the
-predicted covariance of the correction. Where the part has more pixels than the ray fit's
-point budget (``[filters.budget] ray_points``), the fit keeps one of every kr x kc of them; the
-information is that of the kept pixels and the correlation is counted in their spacing, as
-the pipeline's observation does. Base frame, metres, radians.
+predicted covariance of the correction. Where the area the pipeline's per-pixel stages
+process (the region of interest's crop, else the whole image) holds more pixels than
+``[filters.budget] pixels``, they see every k-th row and column only
+(``weldcorr.observe_budget.grid_for``): the pixels cast are those of that grid, a camera with
+fx / k, cx / k ..., and the correlation is counted in the grid's pixels. Where the part has
+more of those pixels than the ray fit's point budget (``[filters.budget] ray_points``), the fit
+keeps one of every kr x kc of them; the information is that of the kept pixels and the
+correlation is counted in their spacing, as the pipeline's observation does. Base frame,
+metres, radians.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import trimesh
@@ -38,11 +43,13 @@ _SHADOW_TOLERANCE_M = 1e-3
 
 @dataclass(frozen=True)
 class PixelInformation:
-    """What the pixels on the part carry: ``rows``/``cols`` (image pixels, every ``stride``-th),
-    ``J`` (n, 6) and ``weight`` (n,) per pixel (1/sigma_n^2 times stride^2), the information
-    ``H`` (6x6, twist about ``centre_m``), the ``inflation`` of the covariance, and
-    ``in_view``: every vertex of the part in the image and in the working range. ``weight``
-    and ``H`` are those of the pixels the fit keeps (``ray_keep``: one of that many)."""
+    """What the pixels on the part carry: ``rows``/``cols`` (pixels of the grid the pipeline
+    processes, every ``stride``-th; the image's own where ``grid_step`` is 1, else every
+    ``grid_step``-th row and column of the image: the pixel budget), ``J`` (n, 6) and
+    ``weight`` (n,) per pixel (1/sigma_n^2 times stride^2), the information ``H`` (6x6, twist
+    about ``centre_m``), the ``inflation`` of the covariance, and ``in_view``: every vertex of
+    the part in the image and in the working range. ``weight`` and ``H`` are those of the
+    pixels the fit keeps (``ray_keep``: one of that many)."""
 
     rows: np.ndarray
     cols: np.ndarray
@@ -54,11 +61,13 @@ class PixelInformation:
     stride: int
     in_view: bool
     ray_keep: float = 1.0  # the fit keeps one of this many pixels (its point budget)
+    grid_step: int = 1  # the pipeline keeps every this many rows and columns (pixel budget)
 
     @property
     def pixels(self) -> int:
-        """Pixels on the part that return (the sampled ones times stride^2)."""
-        return int(np.count_nonzero(self.weight > 0)) * self.stride**2
+        """Image pixels on the part that return (the sampled ones times stride^2, times
+        grid_step^2)."""
+        return int(np.count_nonzero(self.weight > 0)) * (self.stride * self.grid_step)**2
 
     def covariance(self) -> np.ndarray:
         """The predicted 6x6 covariance: inf in the rows and columns of coordinates that a
@@ -74,6 +83,22 @@ def part_in_view(vertices_m: np.ndarray, T_base_camera: np.ndarray, intrinsics) 
     r = np.linalg.norm(pc, axis=1)
     return bool(inside.all() and ((r >= intrinsics.min_range_m)
                                   & (r <= intrinsics.max_range_m)).all())
+
+
+def pixel_grid_at(vertices_m: np.ndarray, T_base_camera: np.ndarray, K, filters):
+    """The grid (``weldcorr.filters.image_decimate.PixelGrid``) of every k-th row and column
+    the pipeline's per-pixel stages run on for a part whose nominal vertices are
+    ``vertices_m``, seen with intrinsics ``K`` from ``T_base_camera``, under ``filters`` (its
+    region of interest, image crop and ``budget.pixels``): ``observe_budget.grid_for``, as
+    ``observe`` decides it for a capture; None: every pixel."""
+    from weldcorr.config.pipeline import PipelineConfig
+    from weldcorr.filters.roi import roi_bounds
+    from weldcorr.observe_budget import grid_for
+
+    box = roi_bounds(vertices_m, filters.roi.margin_m) if filters.roi.enabled else None
+    out = grid_for((K.height, K.width), np.asarray(T_base_camera, dtype=float), box,
+                   PipelineConfig(filters=filters), K)
+    return None if out is None else out[0]
 
 
 def _box(vertices_m: np.ndarray, T: np.ndarray, K) -> tuple[int, int, int, int] | None:
@@ -170,11 +195,17 @@ def pixel_information(mesh: trimesh.Trimesh, C: np.ndarray, T_base_camera: np.nd
     V = V0 @ C[:3, :3].T + C[:3, 3]
     centre = V.mean(axis=0)
     in_view = part_in_view(V, T, K)
+    grid = pixel_grid_at(V0, T, K, limits.filters)
+    k = 1 if grid is None else grid.step
+    if grid is not None:  # the grid's pixels: a camera of their own, the correlation in them
+        K = grid.intrinsics(K)
+        sensor = replace(sensor, correlation_px=sensor.correlation_px / k,
+                         independent_px=sensor.independent_px / k)
     empty = np.zeros(0)
     box = _box(V0, T_local, K)
     if box is None:
         return PixelInformation(empty.astype(int), empty.astype(int), np.zeros((0, 6)), empty,
-                                np.zeros((6, 6)), centre, 1.0, 1, in_view)
+                                np.zeros((6, 6)), centre, 1.0, 1, in_view, grid_step=k)
     u0, u1, v0, v1 = box
     stride = max(1, math.ceil(math.sqrt((u1 - u0) * (v1 - v0) / max_rays)))
     vv, uu = np.mgrid[v0:v1:stride, u0:u1:stride]
@@ -216,16 +247,13 @@ def pixel_information(mesh: trimesh.Trimesh, C: np.ndarray, T_base_camera: np.nd
     n_base = n @ C[:3, :3].T
     J = np.hstack([np.cross(points - centre, n_base), n_base])
     H = J.T @ (J * weight[:, None])
-    kept = 1.0
-    if frames > 1:  # the ray fit weighs single pixels, on a stride beyond its point budget
-        kept = ray_stride(int(np.count_nonzero(weight > 0)) * stride**2, limits.ray_budget)
-    # one frame: the fit weighs voxel means of all the pixels; the correlation between them
-    # counts as it does between single pixels
+    # the ray fit weighs single pixels (one frame too), on a stride beyond its point budget
+    kept = ray_stride(int(np.count_nonzero(weight > 0)) * stride**2, limits.ray_budget)
     spacing = math.sqrt(kept)
     inflation = inflation_factor(sensor.correlation_px / spacing,
                                  sensor.independent_px / spacing)
     return PixelInformation(rows[idx], cols[idx], J, weight / kept, H / kept, centre,
-                            inflation, stride, in_view, kept)
+                            inflation, stride, in_view, kept, k)
 
 
 def ray_stride(pixels: int, budget: int) -> float:

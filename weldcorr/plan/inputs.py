@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 import trimesh
 
+from weldcorr.config.pipeline import FiltersConfig
 from weldcorr.errors import InputError
 
 #: The point the simulated camera looks at (base frame, m): the work area's centre, 5 cm up,
@@ -101,7 +102,8 @@ class Tolerance:
 @dataclass(frozen=True)
 class Limits:
     """What the plan calls acceptable: the gates' uncertainty limits (1 sigma) and the fit's
-    settings the information model follows (``RaysConfig``, the ray fit's point budget)."""
+    settings the information model follows (``RaysConfig``, the ray fit's point budget, and
+    ``filters``: the pipeline's ROI, image crop and pixel budget, ``[filters.budget] pixels``)."""
 
     max_uncertainty_mm: float = 0.14
     max_uncertainty_deg: float = 0.04
@@ -110,6 +112,7 @@ class Limits:
     floor_from_frames: int = 5
     ray_budget: int = 32000
     step_m: float = 0.01  # the ray fit leaves out pixels beside a depth step of more (0: none)
+    filters: FiltersConfig = field(default_factory=FiltersConfig)
 
     @classmethod
     def from_pipeline(cls, cfg) -> Limits:
@@ -117,7 +120,7 @@ class Limits:
         budget = getattr(getattr(cfg.filters, "budget", None), "ray_points", 0)
         return cls(cfg.gates.max_uncertainty_mm, cfg.gates.max_uncertainty_deg,
                    rays.max_incidence_deg, rays.frame_floor, rays.floor_from_frames, budget,
-                   rays.step_m)
+                   rays.step_m, cfg.filters)
 
 
 def load_part(part: str, units: str = "mm") -> PlanPart:

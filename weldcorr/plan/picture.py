@@ -57,7 +57,8 @@ def information_png(prediction: Prediction, info: PixelInformation, path: Path) 
     plt = _pyplot()
     plan, weak = prediction.plan, prediction.nominal.weak
     K = plan.preset.intrinsics
-    img = information_image(info, weak.twist, (K.height, K.width))
+    g = info.grid_step  # the pixels the pipeline processes: every g-th row and column
+    img = information_image(info, weak.twist, (-(-K.height // g), -(-K.width // g)))
     on_part = np.isfinite(img)
     fig, ax = plt.subplots(figsize=(7.5, 7.5 * K.height / K.width + 1.2))
     ax.set_facecolor("white")

@@ -79,6 +79,7 @@ class PosePrediction:
     acceptable: bool
     weak: WeakDirection
     inflation: float = 1.0  # the covariance's, for the noise's correlation
+    grid_step: int = 1  # the pipeline processes every this many rows and columns
 
     def as_json(self) -> dict:
         def num(x: float) -> float | None:
@@ -87,7 +88,7 @@ class PosePrediction:
         return {"sigma_mm": num(self.sigma_mm), "sigma_deg": num(self.sigma_deg),
                 "in_view": self.in_view, "pixels": self.pixels, "acceptable": self.acceptable,
                 "weak_direction": self.weak.name, "weak_sigma_mm": num(self.weak.sigma_mm),
-                "inflation": self.inflation}
+                "inflation": self.inflation, "grid_step": self.grid_step}
 
 
 @dataclass(frozen=True)
@@ -175,7 +176,8 @@ def predict_pose(plan: Plan, C: np.ndarray) -> tuple[PosePrediction, PixelInform
     lim = plan.limits
     ok = bool(info.in_view and u_mm <= lim.max_uncertainty_mm and u_deg <= lim.max_uncertainty_deg)
     return (PosePrediction(np.asarray(C, dtype=float), float(u_mm), float(u_deg), info.in_view,
-                           info.pixels, ok, weak_direction(info, V), info.inflation), info)
+                           info.pixels, ok, weak_direction(info, V), info.inflation,
+                           info.grid_step), info)
 
 
 def sample_poses(tolerance: Tolerance, samples: int, seed: int) -> list[np.ndarray]:

@@ -10,6 +10,7 @@ import trimesh
 
 from cad.camera import look_at
 from cad.camera_presets import camera_preset
+from weldcorr.config.pipeline import BudgetConfig, FiltersConfig
 from weldcorr.plan.information import (
     covariance_of,
     part_in_view,
@@ -20,6 +21,8 @@ from weldcorr.plan.inputs import Limits, SensorSpec, preset_sensor
 from weldcorr.sensor import inflation_factor
 
 INDEPENDENT = SensorSpec(1.0, 0.0, 0.0, "preset")
+#: every pixel of the image, whatever its count (``[filters.budget] pixels = 0``)
+ALL_PIXELS = Limits(filters=FiltersConfig(budget=BudgetConfig(pixels=0)))
 
 
 def _slab(size=0.2, thick=0.01) -> trimesh.Trimesh:
@@ -57,9 +60,9 @@ def test_stride_over_a_large_image_keeps_the_information():
     preset = camera_preset("zivid2plus_m60")
     mesh = _slab()
     T = _above(0.6)
-    full = pixel_information(mesh, np.eye(4), T, preset, INDEPENDENT, 1, Limits(),
+    full = pixel_information(mesh, np.eye(4), T, preset, INDEPENDENT, 1, ALL_PIXELS,
                              max_rays=10**7)
-    coarse = pixel_information(mesh, np.eye(4), T, preset, INDEPENDENT, 1, Limits(),
+    coarse = pixel_information(mesh, np.eye(4), T, preset, INDEPENDENT, 1, ALL_PIXELS,
                                max_rays=20_000)
     assert full.stride == 1 and coarse.stride >= 3
     assert math.isclose(coarse.H[5, 5], full.H[5, 5], rel_tol=0.05)
@@ -72,7 +75,7 @@ def test_correlation_and_static_share_count_as_the_pipeline_counts_them():
     T = _above(0.7)
     spec = preset_sensor(preset)
     assert spec.correlation_px == 4.0 and spec.static_share == 0.5  # 1/e of a 2 px kernel
-    every = Limits(ray_budget=0)  # the fit keeps every pixel
+    every = replace(ALL_PIXELS, ray_budget=0)  # the fit keeps every pixel
     corr = pixel_information(mesh, np.eye(4), T, preset, spec, 5, every)
     assert math.isclose(corr.inflation, inflation_factor(4.0)) and corr.ray_keep == 1.0
     white = pixel_information(mesh, np.eye(4), T, preset, replace(spec, correlation_px=0.0),
@@ -81,12 +84,13 @@ def test_correlation_and_static_share_count_as_the_pipeline_counts_them():
     assert np.allclose(corr.covariance()[5, 5], white.covariance()[5, 5] * corr.inflation)
     # over the point budget the fit keeps every 2nd pixel of every 2nd row (80,000 pixels
     # here): a quarter of the information, the correlation counted in 2-pixel spacings
-    budget = pixel_information(mesh, np.eye(4), T, preset, spec, 5, Limits(ray_budget=32000))
+    budget = pixel_information(mesh, np.eye(4), T, preset, spec, 5,
+                               replace(ALL_PIXELS, ray_budget=32000))
     assert corr.pixels > 4 * 20_000 and budget.ray_keep == 4.0
     assert np.allclose(budget.H, corr.H / 4)
     assert math.isclose(budget.inflation, inflation_factor(2.0, 0.5))
     # the static half of the variance does not average: 50 frames give little over 5
-    no_floor = Limits(frame_floor=0.0, ray_budget=0)
+    no_floor = replace(ALL_PIXELS, frame_floor=0.0, ray_budget=0)
     five = pixel_information(mesh, np.eye(4), T, preset, spec, 5, no_floor).H[5, 5]
     fifty = pixel_information(mesh, np.eye(4), T, preset, spec, 50, no_floor).H[5, 5]
     assert math.isclose(fifty / five, (0.5 + 0.5 / 5) / (0.5 + 0.5 / 50), rel_tol=0.05)
