@@ -62,16 +62,17 @@ class _Cell:
             n: PartModel.load(model_path(pc), units=pc.units) for n, pc in cfg.parts.items()}
 
     def warm_up(self, T: np.ndarray | None) -> None:
-        """Import the registration stack and sample each model for a known calibration."""
+        """Import the registration stack and sample each model for a known calibration, with
+        the intrinsics the pipeline will use on a capture of the configured camera."""
         import weldcorr.registration  # noqa: F401 - the import is the point
-        from weldcorr.part_model import intrinsics_for
 
         if T is None:
             return
+        T = np.asarray(T, dtype=np.float64)
         for name, model in self.models.items():
-            cfg = self.pipelines[name].model
+            cfg = self.pipelines[name]
             try:
-                model.samples(cfg, np.asarray(T, dtype=np.float64), intrinsics_for(cfg.camera))
+                model.samples(cfg.model, T, _capture_intrinsics(model, T, cfg))
             except Exception as exc:  # noqa: BLE001 - a warm-up never fails the service
                 log.warning("warm-up of part %s failed: %s", name, exc)
 
@@ -84,6 +85,22 @@ class _Cell:
 
         pipelines = self.retry_pipelines if retry else self.pipelines
         return run_alignment(self.models[part], frames, T, pipelines[part])
+
+
+def _capture_intrinsics(model: Any, T: np.ndarray, cfg: Any):
+    """The intrinsics ``observe`` gives a capture of the configured camera (``cfg``: the
+    part's ``PipelineConfig``) from ``T``: the configured ones, or those of the grid of every
+    k-th row and column where the part's region holds more than ``[filters.budget] pixels``
+    (``weldcorr.observe_budget.grid_for``), the key the model's samples are cached under."""
+    from weldcorr.filters.roi import roi_bounds
+    from weldcorr.observe_budget import grid_for
+    from weldcorr.part_model import intrinsics_for
+
+    K = intrinsics_for(cfg.model.camera)
+    roi = cfg.filters.roi
+    box = roi_bounds(np.stack(model.bounds()), roi.margin_m) if roi.enabled else None
+    decimated = grid_for((K.height, K.width), T, box, cfg, K)
+    return K if decimated is None else intrinsics_for(decimated[1].model.camera)
 
 
 class ThreadAligner:
