@@ -98,8 +98,12 @@ def held_counts(sel: list[dict]) -> dict:
 
 
 def reachable_counts(sel: list[dict]) -> dict:
-    """Over the rows plan predicts reachable: how many, and how many accepted in target."""
-    reach = [r for r in sel if r.get("plan_acceptable")]
+    """Over the rows of held parts (as ``held_counts``) that plan predicts reachable: how
+    many, and how many accepted in target."""
+    from cad.parts import WEAK_DIRECTIONS
+
+    reach = [r for r in sel if r.get("plan_acceptable")
+             and not WEAK_DIRECTIONS.get(r["part"], ())]
     return {"plan_reachable": len(reach),
             "reachable_in_target": sum(r["accepted"] and r["in_target"] for r in reach)}
 

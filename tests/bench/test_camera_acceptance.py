@@ -75,6 +75,9 @@ def test_reachable_shares_count_only_the_scenes_plan_predicts_reachable():
     assert _failed(rows) == {"local_in_target"}
     rows[3] = _row("d415", "local", 3, accepted=False, in_target=False, plan=True)
     assert "reachable_local_in_target" in _failed(rows)  # 16 of 17 reachable
+    rows[3] = dict(rows[3], part="pipe")  # a weakly held part counts only where 3-5 say
+    local = {(s["preset"], s["set"]): s for s in summarize(rows)}[("d415", "local")]
+    assert local["plan_reachable"] == 16 and local["reachable_in_target"] == 16
 
 
 def test_agreement_counts_verdicts_and_sigma_ratios():
