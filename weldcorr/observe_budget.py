@@ -100,7 +100,7 @@ def on_grid(cfg: PipelineConfig, grid: PixelGrid,
                                   "sensor": sensor})
 
 
-def _strides() -> Iterator[tuple[int, int]]:
+def strides() -> Iterator[tuple[int, int]]:
     """Pixel strides (rows, columns), fewest pixels dropped first: 1 x 2, 2 x 2, 2 x 3, ..."""
     kr, kc = 1, 2
     while True:
@@ -119,7 +119,7 @@ def pixel_stride(parts: list[tuple[np.ndarray, np.ndarray]], width: int,
         return parts, 1.0
     r0, c0 = (0, 0) if crop is None else (crop.r0, crop.c0)
     rc = [np.divmod(np.asarray(px, dtype=np.intp), width) for _, px in parts]
-    for kr, kc in _strides():
+    for kr, kc in strides():
         if kr * kc * budget < n:  # cannot fit
             continue
         keep = [((r + r0) % kr == 0) & ((cc + c0) % kc == 0) for r, cc in rc]

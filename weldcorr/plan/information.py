@@ -262,7 +262,6 @@ def ray_stride(pixels: int, budget: int) -> float:
     no budget or few enough pixels), as the pipeline's observation strides them."""
     if budget <= 0 or pixels <= budget:
         return 1.0
-    kr, kc = 1, 2
-    while kr * kc * budget < pixels:
-        kr, kc = (kc, kc) if kr < kc else (kr, kc + 1)
-    return float(kr * kc)
+    from weldcorr.observe_budget import strides
+
+    return float(next(kr * kc for kr, kc in strides() if kr * kc * budget >= pixels))
