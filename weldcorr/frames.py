@@ -33,6 +33,15 @@ def is_organized(frame: np.ndarray) -> bool:
     return frame.ndim == 3 and frame.shape[2] == 3
 
 
+def organized_shape(frames) -> tuple[int, int] | None:
+    """(H, W) of frames that are all organized and of one size; None otherwise (or none)."""
+    if not len(frames) or not all(is_organized(np.asarray(f)) for f in frames):
+        return None
+    if len({np.shape(f) for f in frames}) != 1:
+        return None
+    return tuple(np.shape(frames[0])[:2])
+
+
 def finite_points(frame: np.ndarray) -> np.ndarray:
     """The frame's points with a return, ``(N, 3)`` float64 (drops NaN/inf and exact zeros)."""
     pts = np.asarray(frame).reshape(-1, 3)

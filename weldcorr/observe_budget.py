@@ -32,16 +32,10 @@ def pixel_grid(frames, T_bc, box, cfg: PipelineConfig
     with the config in the grid's pixels (``on_grid``); None: every pixel (no budget, within
     it, or frames not organized and of one size)."""
     budget = cfg.filters.budget.pixels
-    if budget <= 0 or not len(frames):
+    shape = fr.organized_shape(frames) if budget > 0 else None
+    if shape is None or shape[0] * shape[1] <= budget:  # the whole image fits: no crop to place
         return None
-    if not all(fr.is_organized(np.asarray(f)) for f in frames):
-        return None
-    if len({np.shape(f) for f in frames}) != 1:
-        return None
-    height, width = np.shape(frames[0])[:2]
-    if height * width <= budget:  # the whole image fits: no crop to place
-        return None
-    return grid_for((height, width), T_bc, box, cfg, rough_intrinsics(frames[0], cfg))
+    return grid_for(shape, T_bc, box, cfg, rough_intrinsics(frames[0], cfg))
 
 
 def grid_for(shape: tuple[int, int], T_bc, box, cfg: PipelineConfig, K

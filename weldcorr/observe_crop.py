@@ -132,11 +132,10 @@ def crop_plan(frames, T_bc, box, cfg: PipelineConfig, need: int,
     roi = cfg.filters.roi
     if not roi.image_crop or T_bc is None or box is None:
         return None
-    if not all(fr.is_organized(np.asarray(f)) for f in frames):
+    shape = fr.organized_shape(frames)
+    if shape is None:
         return None
-    if len({np.shape(f) for f in frames}) != 1:
-        return None
-    H, W = np.shape(frames[0])[:2]
+    H, W = shape
     e = cfg.filters.edges
     pad = _pad_px(cfg)
     # where the box lies in the image, with intrinsics fitted to a few pixels of the first
