@@ -61,10 +61,12 @@ from bench.camera_acceptance import (
 )
 from bench.covariance_check import error_twist, mahalanobis
 from bench.pose_bench import (
+    REGISTRATION_OVERRIDES,
     TARGET_MAX_MM,
     TARGET_MEAN_MM,
     TARGET_ROT_DEG,
     WRONG_MM,
+    json_overrides,
     pipeline_config,
     rotation_error_deg,
     vertex_errors_mm,
@@ -298,7 +300,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--check", action="store_true",
                     help="check the acceptance criteria at the end: exit 1 when one fails, "
                          "printing which")
+    ap.add_argument("--registration", default="",
+                    help="JSON object of registration settings to override, for experiments "
+                         "(as bench.pose_bench --registration)")
     args = ap.parse_args(argv)
+    REGISTRATION_OVERRIDES.update(json_overrides(ap, "--registration", args.registration))
     presets = [p for p in args.presets.split(",") if p]
     parts = [p for p in args.parts.split(",") if p]
     for p in presets:
@@ -325,6 +331,8 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out / "results.json"
     meta = {"presets": presets, "parts": parts, "local": args.local, "global": args.global_,
             "adversarial": args.adversarial, "seed": args.seed}
+    if REGISTRATION_OVERRIDES:
+        meta["registration"] = REGISTRATION_OVERRIDES
     done = _resumed(out, meta) if args.resume else {}
     if done is None:
         ap.error(f"--resume: {out} is from a run with other arguments; give another --out "
