@@ -1,6 +1,7 @@
 """Point budgets of ``observe``: at most so many pixels for the per-pixel stages and points
 for the registration, whatever the camera's pixel count (``[filters.budget]``). Every k-th
-row and column of the image (``weldcorr.filters.image_decimate``; the config then in that
+row and column of the image (``weldcorr.filters.image_decimate``: k for the pixel count, at
+least the prior's correlation length times ``correlation_factor``; the config then in that
 grid's pixels), a coarser voxel grid for the scene cloud, a pixel stride for the ray points;
 the last two say how far apart the points they keep lie, for the sensor model
 (``weldcorr.sensor.SensorModel.for_spacing``).
@@ -17,7 +18,7 @@ import numpy as np
 from weldcorr import frames as fr
 from weldcorr.config.pipeline import PipelineConfig
 from weldcorr.filters.image_crop import ImageCrop
-from weldcorr.filters.image_decimate import PixelGrid, decimation_step
+from weldcorr.filters.image_decimate import PixelGrid, correlation_step, decimation_step
 from weldcorr.filters.voxel import voxel_downsample
 from weldcorr.observe_crop import processed_shape, rough_intrinsics
 from weldcorr.part_model import INTRINSICS_STEP_PX
@@ -32,27 +33,48 @@ def pixel_grid(frames, T_bc, box, cfg: PipelineConfig
     with the config in the grid's pixels (``on_grid``); None: every pixel (no budget, within
     it, or frames not organized and of one size)."""
     budget = cfg.filters.budget.pixels
-    shape = fr.organized_shape(frames) if budget > 0 else None
-    if shape is None or shape[0] * shape[1] <= budget:  # the whole image fits: no crop to place
-        return None
+    correlated = prior_step(cfg) > 1
+    shape = fr.organized_shape(frames) if budget > 0 or correlated else None
+    if shape is None or (not correlated and shape[0] * shape[1] <= budget):
+        return None  # the whole image fits: no crop to place
     return grid_for(shape, T_bc, box, cfg, rough_intrinsics(frames[0], cfg))
 
 
-def grid_for(shape: tuple[int, int], T_bc, box, cfg: PipelineConfig, K
+def prior_step(cfg: PipelineConfig, correlation_px: float | None = None,
+               independent_px: float | None = None) -> int:
+    """``correlation_step`` of ``[filters.budget] correlation_factor`` and a correlation
+    length (image pixels): ``correlation_px`` / ``independent_px``, else the ``[sensor]``
+    prior's."""
+    s = cfg.sensor
+    return correlation_step(s.correlation_px if correlation_px is None else correlation_px,
+                            cfg.filters.budget.correlation_factor,
+                            s.independent_px if independent_px is None else independent_px)
+
+
+def grid_for(shape: tuple[int, int], T_bc, box, cfg: PipelineConfig, K,
+             correlation_px: float | None = None, independent_px: float | None = None
              ) -> tuple[PixelGrid, PipelineConfig] | None:
     """``pixel_grid`` of an image of ``shape`` (rows, columns) whose intrinsics are ``K``
     (a capture's rough ones; before any capture, the camera's own: ``weldcorr plan``, the
-    service's warm-up)."""
+    service's warm-up): the larger of the pixel count's step and ``prior_step`` (of
+    ``correlation_px`` / ``independent_px`` where given: plan's sensor model)."""
     height, width = int(shape[0]), int(shape[1])
     budget = cfg.filters.budget.pixels
-    if budget <= 0 or height * width <= budget:
-        return None
-    rows, cols = processed_shape((height, width), T_bc, box, cfg, K)
-    k = decimation_step((rows, cols), budget)
+    k_corr = prior_step(cfg, correlation_px, independent_px)
+    k = 1
+    if budget > 0 and height * width > budget:
+        rows, cols = processed_shape((height, width), T_bc, box, cfg, K)
+        k = decimation_step((rows, cols), budget)
+        if k > 1:
+            log.info("pixels: %d x %d over the budget of %d, every %d-th row and column "
+                     "kept", cols, rows, budget, k)
+    if k_corr > k:
+        log.info("pixels: noise correlated over %.2f px, every %d-th row and column kept",
+                 cfg.sensor.correlation_px if correlation_px is None else correlation_px,
+                 k_corr)
+        k = k_corr
     if k == 1:
         return None
-    log.info("pixels: %d x %d over the budget of %d, every %d-th row and column kept",
-             cols, rows, budget, k)
     grid = PixelGrid(k, height, width)
     return grid, on_grid(cfg, grid, _snapped(K, cfg, (height, width)))
 

@@ -85,9 +85,20 @@ def test_the_config_follows_the_grid() -> None:
     assert (c.fx, c.fy, c.cx, c.cy) == pytest.approx((K.fx / 3, K.fy / 3, K.cx / 3, K.cy / 3))
 
 
+def _assert_same_observation(a, b) -> None:
+    np.testing.assert_array_equal(a.points, b.points)
+    for name in ("points", "returns", "neighbours", "neighbour_rays"):
+        np.testing.assert_array_equal(getattr(a.ray_points, name),
+                                      getattr(b.ray_points, name))
+    np.testing.assert_array_equal(a.frame, b.frame)
+    assert a.intrinsics == b.intrinsics and a.sensor == b.sensor
+
+
 def test_a_capture_within_the_budget_is_bit_identical(tmp_path) -> None:
-    """Kinect v2 at 512 x 424: the default budget gives the observation of no budget. The
-    support plane is off (Open3D's RANSAC draws in thread order)."""
+    """Kinect v2 at 512 x 424: the default budget gives the observation of no budget, and so
+    does the correlation rule with a time-of-flight prior (camera-check measures 0.40 px; at
+    most ``independent_px``, 1 px) or none. The support plane is off (Open3D's RANSAC draws in
+    thread order)."""
     scene = _scene(tmp_path / "k", "kinect_v2", "bracket", 2)
     region = PartRegion.of(PartModel.load(scene.model_path, units="mm"))
     timer = StageTimer()
@@ -96,12 +107,41 @@ def test_a_capture_within_the_budget_is_bit_identical(tmp_path) -> None:
     b = observe(scene.frames, scene.T_base_camera, region, _cfg(0, **flt))
     assert "decimate" not in timer.ms
     assert len(a.points) > 1000
-    np.testing.assert_array_equal(a.points, b.points)
-    for name in ("points", "returns", "neighbours", "neighbour_rays"):
-        np.testing.assert_array_equal(getattr(a.ray_points, name),
-                                      getattr(b.ray_points, name))
-    np.testing.assert_array_equal(a.frame, b.frame)
-    assert a.intrinsics == b.intrinsics and a.sensor == b.sensor
+    _assert_same_observation(a, b)
+    tof = {"filters": {**flt, "budget": {"correlation_factor": 4.0}}}
+    for prior in ({}, {"sensor": {"correlation_px": 0.40}}, {"sensor": {"correlation_px": 0.95}}):
+        timer = StageTimer()
+        c = observe(scene.frames, scene.T_base_camera, region,
+                    PipelineConfig.model_validate({**tof, **prior}), timer)
+        assert "decimate" not in timer.ms
+        _assert_same_observation(a, c)
+
+
+def test_correlated_noise_sets_a_coarser_grid() -> None:
+    """The grid step is at least floor(correlation_factor x the prior's correlation length),
+    within the pixel budget too (D435 848 x 480), and the larger of that and the pixel
+    count's (D415 1280 x 720: 2)."""
+    def grid(K: Intrinsics, corr: float, factor: float):
+        cfg = PipelineConfig.model_validate({"sensor": {"correlation_px": corr}, "filters": {
+            "budget": {"correlation_factor": factor}}})
+        return pixel_grid([_plane_frame(K)], None, None, cfg)
+
+    d435, d415 = PRESETS["d435"].intrinsics, PRESETS["d415"].intrinsics
+    assert grid(d435, 2.88, 0.0) is None  # the knob off: within the budget
+    assert grid(d435, 0.9, 4.0) is None  # independent pixels
+    g, cfg = grid(d435, 2.88, 1.0)
+    assert g == PixelGrid(2, d435.height, d435.width)
+    assert cfg.sensor.correlation_px == pytest.approx(1.44)  # in the grid's pixels
+    assert (cfg.model.camera.width, cfg.model.camera.height) == (424, 240)
+    assert grid(d415, 3.04, 0.0)[0].step == 2  # the pixel count's
+    assert grid(d415, 3.04, 0.5)[0].step == 2  # the larger of the two
+    assert grid(d415, 3.04, 1.0)[0].step == 3
+    assert grid(d415, 3.04, 1.5)[0].step == 4
+    no_budget = PipelineConfig.model_validate({"sensor": {"correlation_px": 3.04}, "filters": {
+        "budget": {"pixels": 0, "correlation_factor": 1.0}}})
+    assert pixel_grid([_plane_frame(d415)], None, None, no_budget)[0].step == 3
+    with pytest.raises(ValidationError):
+        BudgetConfig(correlation_factor=-0.5)
 
 
 def test_a_megapixel_capture_is_observed_on_a_consistent_grid(zivid) -> None:

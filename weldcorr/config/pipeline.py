@@ -182,6 +182,13 @@ class BudgetConfig(BaseModel):
         "cx / k, ...); at 0.3-0.9 MP (Kinect v2, Azure Kinect NFOV, D435 848 x 480) nothing "
         "is dropped",
     )
+    correlation_factor: float = Field(
+        default=0.0, ge=0.0, le=4.0, description="the grid step is also at least "
+        "floor(this x [sensor] correlation_px), the prior correlation length (image pixels, "
+        "written by weldcorr camera-check): pixels inside one correlated patch add little "
+        "information; a correlation length at or below [sensor] independent_px (time of "
+        "flight) and 0 leave the step to the pixel count alone",
+    )
 
 
 class ClustersConfig(BaseModel):

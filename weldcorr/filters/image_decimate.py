@@ -4,7 +4,9 @@ pixels``).
 A megapixel camera's pixels lie far closer together than anything after the per-pixel stages
 uses (the scene goes onto a voxel grid of a millimetre or more and within the point budgets),
 so where the image area the per-pixel stages process holds more pixels than the budget, only
-every k-th row and column is kept (the smallest k that fits), before any of them runs. The
+every k-th row and column is kept (the smallest k that fits), before any of them runs; where
+the camera's noise is correlated over several pixels (active stereo), k is also at least
+``correlation_step`` (``[filters.budget] correlation_factor``). The
 kept pixels form the grid of a camera of its own: pixel (i, j) of the grid is pixel
 (k i, k j) of the image, and with pixel centres at integer coordinates (u = fx x / z + cx,
 ``cad.camera.Intrinsics``) its intrinsics are fx / k, fy / k, cx / k, cy / k.
@@ -67,6 +69,18 @@ class PixelGrid:
         rows, cols = self.shape
         return Intrinsics(cols, rows, *self.scale(K.fx, K.fy, K.cx, K.cy), K.min_range_m,
                           K.max_range_m)
+
+
+def correlation_step(correlation_px: float, factor: float, independent_px: float = 1.0) -> int:
+    """The grid step the camera's noise correlation allows (``[filters.budget]
+    correlation_factor``): floor(``factor`` x ``correlation_px``), the correlation length
+    (1/e, image pixels) known before the capture (the sensor prior); 1 where the factor is 0
+    or the pixels count as independent (a length at or below ``independent_px``: time of
+    flight). Neighbours inside one correlated patch add little information, so keeping one
+    pixel per patch loses little."""
+    if not (factor > 0 and math.isfinite(correlation_px)) or correlation_px <= independent_px:
+        return 1
+    return max(1, math.floor(factor * correlation_px + 1e-9))
 
 
 def decimation_step(shape: tuple[int, int], budget: int) -> int:

@@ -85,19 +85,23 @@ def part_in_view(vertices_m: np.ndarray, T_base_camera: np.ndarray, intrinsics) 
                                   & (r <= intrinsics.max_range_m)).all())
 
 
-def pixel_grid_at(vertices_m: np.ndarray, T_base_camera: np.ndarray, K, filters):
+def pixel_grid_at(vertices_m: np.ndarray, T_base_camera: np.ndarray, K, filters,
+                  sensor: SensorSpec | None = None):
     """The grid (``weldcorr.filters.image_decimate.PixelGrid``) of every k-th row and column
     the pipeline's per-pixel stages run on for a part whose nominal vertices are
     ``vertices_m``, seen with intrinsics ``K`` from ``T_base_camera``, under ``filters`` (its
-    region of interest, image crop and ``budget.pixels``): ``observe_budget.grid_for``, as
-    ``observe`` decides it for a capture; None: every pixel."""
+    region of interest, image crop, ``budget.pixels`` and ``budget.correlation_factor``, with
+    ``sensor``'s correlation length as the pipeline's prior; None: no correlation):
+    ``observe_budget.grid_for``, as ``observe`` decides it for a capture; None: every pixel."""
     from weldcorr.config.pipeline import PipelineConfig
     from weldcorr.filters.roi import roi_bounds
     from weldcorr.observe_budget import grid_for
 
     box = roi_bounds(vertices_m, filters.roi.margin_m) if filters.roi.enabled else None
     out = grid_for((K.height, K.width), np.asarray(T_base_camera, dtype=float), box,
-                   PipelineConfig(filters=filters), K)
+                   PipelineConfig(filters=filters), K,
+                   None if sensor is None else sensor.correlation_px,
+                   None if sensor is None else sensor.independent_px)
     return None if out is None else out[0]
 
 
@@ -195,7 +199,7 @@ def pixel_information(mesh: trimesh.Trimesh, C: np.ndarray, T_base_camera: np.nd
     V = V0 @ C[:3, :3].T + C[:3, 3]
     centre = V.mean(axis=0)
     in_view = part_in_view(V, T, K)
-    grid = pixel_grid_at(V0, T, K, limits.filters)
+    grid = pixel_grid_at(V0, T, K, limits.filters, sensor)
     k = 1 if grid is None else grid.step
     if grid is not None:  # the grid's pixels: a camera of their own, the correlation in them
         K = grid.intrinsics(K)

@@ -77,7 +77,7 @@ def prediction_lines(pred: Prediction) -> list[str]:
         f"{plan.sensor.correlation_px:.2f} px, static share {plan.sensor.static_share:.2f}",
         f"nominal pose: {n.pixels} pixels on the part"
         + ("" if n.grid_step == 1 else f" (the pipeline keeps 1 row and column in "
-           f"{n.grid_step}: [filters.budget] pixels)")
+           f"{n.grid_step}: [filters.budget] pixels, correlation_factor)")
         + f", information inflation {n.inflation:.1f}, predicted 1 sigma "
         f"{_fmt(n.sigma_mm, '.3g')} mm / {_fmt(n.sigma_deg, '.3g')} deg"
         + ("" if n.in_view else " (NOT wholly in view and range)"),

@@ -8,7 +8,7 @@ import pytest
 
 from cad.camera import Intrinsics
 from weldcorr import frames as fr
-from weldcorr.filters.image_decimate import PixelGrid, decimation_step
+from weldcorr.filters.image_decimate import PixelGrid, correlation_step, decimation_step
 
 
 def _tilted_plane(K: Intrinsics, depth_m: float = 0.7) -> np.ndarray:
@@ -71,3 +71,20 @@ def test_grid_refuses_bad_steps_and_other_frames() -> None:
         PixelGrid(0, 10, 10)
     with pytest.raises(ValueError, match="grid of a"):
         PixelGrid(2, 10, 10).of(np.zeros((10, 12, 3)))
+
+
+def test_the_correlation_step_is_one_pixel_per_correlated_patch() -> None:
+    # camera-check's correlation lengths on the simulated plates (docs/cameras.md)
+    assert correlation_step(3.04, 1.0) == 3  # D415
+    assert correlation_step(2.88, 1.0) == 2  # D435
+    assert correlation_step(2.88, 1.5) == 4
+    assert correlation_step(2.0, 1.5) == 3  # exactly on a step: that step
+    assert correlation_step(3.04, 0.0) == 1  # the knob off
+    assert correlation_step(0.0, 1.5) == 1  # no prior
+    # time of flight: at or below the independent length, the pixels are independent
+    assert correlation_step(0.40, 4.0) == 1
+    assert correlation_step(1.0, 4.0, independent_px=1.0) == 1
+    assert correlation_step(1.2, 4.0, independent_px=1.5) == 1
+    assert correlation_step(1.2, 4.0, independent_px=1.0) == 4
+    assert correlation_step(float("nan"), 1.0) == 1
+    assert correlation_step(float("inf"), 1.0) == 1

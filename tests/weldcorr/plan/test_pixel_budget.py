@@ -110,3 +110,39 @@ def test_plan_decides_the_grid_the_pipeline_decides_for_a_capture(tmp_path, dist
     assert pixel_grid_at(part.vertices, scene.T_base_camera,
                          camera_preset("zivid2_m70").intrinsics, off) is None
     assert replace(planned, step=1).shape == (1200, 1944)
+
+
+def test_plan_takes_the_correlation_step_the_pipeline_takes(tmp_path):
+    """``[filters.budget] correlation_factor``: a rendered D435 capture (848 x 480, within
+    the pixel budget) is observed on every 2nd row and column with a camera-check prior of
+    2.88 px, and plan, given that measured correlation, casts the same grid; with the preset's
+    own (3 px: twice its Gaussian kernel) every 3rd; time of flight every pixel."""
+    T = default_camera_pose((0.8, 0.0, 0.05), 1.1, 35.0, 200.0)
+    scene = load_scene(write_scene(tmp_path / "s", part="tframe", n_frames=1, seed=3,
+                                   camera="d435", T_base_camera=T))
+    part = PartModel.load(scene.model_path, units="mm")
+    budget = BudgetConfig(correlation_factor=1.0)
+    cfg = PipelineConfig.model_validate({"filters": {"budget": budget.model_dump()},
+                                         "sensor": {"correlation_px": 2.88}})
+    region = PartRegion.of(part)
+    box = roi_bounds(np.stack([region.lo, region.hi]), cfg.filters.roi.margin_m)
+    decided = pixel_grid(scene.frames, scene.T_base_camera, box, cfg)
+    preset = camera_preset("d435")
+    measured = SensorSpec(1.0, 2.88, 0.44, "measured")
+    planned = pixel_grid_at(part.vertices, scene.T_base_camera, preset.intrinsics,
+                            cfg.filters, measured)
+    assert decided is not None and planned is not None
+    assert planned == decided[0] and planned.step == 2
+    # without the knob, or without a sensor model: every pixel, as before
+    assert pixel_grid_at(part.vertices, scene.T_base_camera, preset.intrinsics,
+                         FiltersConfig(), measured) is None
+    assert pixel_grid_at(part.vertices, scene.T_base_camera, preset.intrinsics,
+                         cfg.filters) is None
+    limits = Limits(filters=cfg.filters)
+    mesh = load_part("tframe").mesh
+    own = pixel_information(mesh, np.eye(4), scene.T_base_camera, preset,
+                            preset_sensor(preset), 1, limits)
+    assert own.grid_step == 3
+    tof = camera_preset("kinect_v2")
+    assert pixel_information(mesh, np.eye(4), scene.T_base_camera, tof, preset_sensor(tof),
+                             1, limits).grid_step == 1
