@@ -18,7 +18,11 @@ Criteria, per preset (written down before any acceptance run; ``criteria`` check
    target" is measured, not claimed. A set with no reachable scene has nothing to check there.
 
 The "in target" test is ``bench.pose_bench``'s (mean vertex error <= 0.3 mm, max <= 1.0 mm,
-rotation <= 0.1 deg).
+rotation <= 0.1 deg). Every criterion is judged on each scene as the cell's cycle ends it: after
+the retry with more frames where the first result was refused only as uncertain
+(``bench.camera_retry``; the adversarial scenes too, which must still be refused); the summary
+keeps the first alignment's figures beside (``first``), and ``bench.camera_bench --no-retry``
+runs the first alignment alone.
 
 ``plan_columns`` is the prediction computed before the fit from the scene's camera pose, its
 preset's noise and the part at its true pose; ``agreement`` compares it with the pipeline's
@@ -251,6 +255,7 @@ def main(argv: list[str] | None = None) -> int:
     from pathlib import Path
 
     from bench.camera_bench import print_table, summarize
+    from bench.camera_retry import final_view
 
     ap = argparse.ArgumentParser(description="Check the camera benchmark's acceptance criteria "
                                  "on the rows of one or more results.json")
@@ -269,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = summarize(rows)
     print_table(summary)
     print_agreement(summary)
-    print_reach(rows)
+    print_reach([final_view(r) for r in rows])
     return check(summary)
 
 

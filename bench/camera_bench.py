@@ -59,18 +59,19 @@ from bench.camera_acceptance import (
     print_reach,
     reachable_counts,
 )
-from bench.covariance_check import error_twist, mahalanobis
-from bench.pose_bench import (
-    REGISTRATION_OVERRIDES,
-    TARGET_MAX_MM,
-    TARGET_MEAN_MM,
-    TARGET_ROT_DEG,
-    WRONG_MM,
-    json_overrides,
-    pipeline_config,
-    rotation_error_deg,
-    vertex_errors_mm,
+from bench.camera_retry import (
+    RETRY,
+    MoreFrames,
+    final_columns,
+    final_view,
+    retry_meta,
+    retry_note,
+    run_retry,
+    score,
+    verdict,
 )
+from bench.pose_bench import REGISTRATION_OVERRIDES, WRONG_MM, json_overrides, pipeline_config
+from weldcorr.config.cell import RetryConfig
 
 #: The parts of the benchmark: the six sample parts (the pipe is weakly held on purpose).
 PARTS = ("bracket", "tframe", "flange", "tunnel", "channel", "pipe")
@@ -121,8 +122,9 @@ def scene_specs(presets: list[str], parts: list[str], n: dict[str, int], base: i
     return specs
 
 
-def run_scene(spec: dict, scenes_dir: Path) -> dict:
-    """Render one scene, align it with the pose benchmark's pipeline and score the result."""
+def run_scene(spec: dict, scenes_dir: Path, retry: RetryConfig | None = RETRY) -> dict:
+    """Render one scene, align it with the pose benchmark's pipeline and score the result;
+    with ``retry``, the cell's retry with more frames too (``bench.camera_retry``)."""
     from cad.camera import default_camera_pose
     from cad.mesh import load_mesh
     from cad.scene import load_scene, write_scene
@@ -131,10 +133,15 @@ def run_scene(spec: dict, scenes_dir: Path) -> dict:
 
     T_bc = default_camera_pose(TARGET_M, spec["distance_m"], spec["tilt_deg"],
                                spec["azimuth_deg"])
+
+    def render(more: int = 0) -> Path:
+        return write_scene(scenes_dir / spec["name"], part=spec["part"], C=spec["C"],
+                           n_frames=_frames(spec["preset"]), seed=spec["seed"],
+                           T_base_camera=T_bc, camera=spec["preset"], more_frames=more,
+                           **spec.get("opts", {}))
+
     t0 = time.perf_counter()
-    folder = write_scene(scenes_dir / spec["name"], part=spec["part"], C=spec["C"],
-                         n_frames=_frames(spec["preset"]), seed=spec["seed"],
-                         T_base_camera=T_bc, camera=spec["preset"], **spec.get("opts", {}))
+    folder = render()
     render_s = time.perf_counter() - t0
     scene = load_scene(folder)
     part = PartModel.load(scene.model_path, units="mm")
@@ -144,37 +151,30 @@ def run_scene(spec: dict, scenes_dir: Path) -> dict:
     plan = plan_columns(spec, T_bc, cfg)  # before the fit: geometry and the preset only
     plan["plan_ms"] = (time.perf_counter() - t0) * 1e3
     res = run_alignment(part, scene.frames, scene.T_base_camera, cfg)
-    err = vertex_errors_mm(V, scene.C_true, res.correction)
-    rot = rotation_error_deg(scene.C_true, res.correction)
     opts = spec.get("opts", {})
     truth_present = not opts.get("missing_part") and not opts.get("swap_part")
-    in_target = bool(truth_present and err.mean() <= TARGET_MEAN_MM
-                     and err.max() <= TARGET_MAX_MM and rot <= TARGET_ROT_DEG)
-    d2 = None
-    u = res.uncertainty
-    if (u.covariance is not None and u.centre_m is not None
-            and np.isfinite(u.covariance).all() and np.isfinite(res.correction).all()):
-        try:
-            d2 = mahalanobis(error_twist(scene.C_true, res.correction, np.asarray(u.centre_m)),
-                             np.asarray(u.covariance))[0]
-        except np.linalg.LinAlgError:
-            d2 = None
-    timings = {k: float(v) for k, v in res.timings_ms.items()}
-    total = timings.get("total", math.nan)
-    return {
+    row = {
         "name": spec["name"], "preset": spec["preset"], "set": spec["set"],
         "part": spec["part"], "opts": opts, "truth_present": truth_present,
         "seed": spec["seed"], "azimuth_deg": spec["azimuth_deg"],
         "tilt_deg": spec["tilt_deg"], "distance_m": spec["distance_m"],
-        "accepted": bool(res.accepted), "in_target": in_target,
-        "reasons": [r.as_json() for r in res.reasons],
-        "mean_mm": float(err.mean()), "max_mm": float(err.max()), "rot_deg": float(rot),
-        "sigma_mm": float(u.vertex_rms_mm), "sigma_deg": float(u.rotation_deg),
-        "d2": d2, "total_ms": total,
+        **score(res, V, scene.C_true, truth_present),
         "sensor": None if res.sensor is None else res.sensor.as_json(),
-        "total_cached_ms": total - timings.get("model", 0.0),
-        "timings_ms": timings, "render_s": render_s, **plan,
+        "timings_ms": {k: float(v) for k, v in res.timings_ms.items()},
+        "render_s": render_s, **plan,
     }
+    if retry is None:
+        return row
+    t0 = time.perf_counter()
+    more = MoreFrames(lambda k: load_scene(render(k)).frames, scene.frames,
+                      retry.rounds * retry.frames)
+    rounds = run_retry(res, scene.frames, more,
+                       lambda frames, c: run_alignment(part, frames, scene.T_base_camera, c),
+                       cfg, retry)
+    scored = [{"frames": n, **score(r, V, scene.C_true, truth_present)} for n, r in rounds]
+    row["final"] = {**final_columns(row, scored, len(scene.frames)),
+                    "retry_wall_s": time.perf_counter() - t0}
+    return row
 
 
 def in_view(specs: list[dict]) -> list[dict]:
@@ -215,8 +215,13 @@ def _median(values: list[float]) -> float | None:
 
 
 def summarize(rows: list[dict]) -> list[dict]:
-    """One line per preset and set, and per preset over the ±50 and ±150 mm sets ("all");
-    ``accepted_adversarial`` counts accepted scenes of the adversarial set (each a failure)."""
+    """One line per preset and set, and per preset over the ±50 and ±150 mm sets ("all"),
+    judged on each scene as the cell's cycle ends it (``camera_retry.final_view``: after the
+    retry with more frames, where the run had it); ``first`` holds the same figures of the
+    first alignments alone, ``retried`` counts the scenes the retry took more frames of and
+    ``median_retry_ms`` their retry's alignment time. ``accepted_adversarial`` counts accepted
+    scenes of the adversarial set (each a failure). plan's agreement is with the first
+    alignment (plan predicts the preset's frames)."""
     out = []
     keys = list(dict.fromkeys((r["preset"], r["set"]) for r in rows))  # in the run's order
     for preset in dict.fromkeys(k[0] for k in keys):
@@ -225,29 +230,45 @@ def summarize(rows: list[dict]) -> list[dict]:
                 r["set"] == set_name or (set_name == "all" and r["set"] != "adversarial"))]
             if not sel:
                 continue
-            acc = [r for r in sel if r["accepted"]]
-            ref = [r for r in sel if not r["accepted"]]
-            d2 = [r["d2"] for r in sel if r["d2"] is not None]
+            retried = [r["final"] for r in sel if r.get("final", {}).get("rounds")]
             out.append({
                 "preset": preset, "set": set_name, "scenes": len(sel),
-                "accepted_in_target": sum(r["in_target"] for r in acc),
-                "accepted_outside_target": sum(not r["in_target"] for r in acc),
-                "accepted_above_2mm": sum(r["max_mm"] > WRONG_MM for r in acc),
-                "refused": len(ref),
-                "accepted_adversarial": sum(r["set"] == "adversarial" for r in acc),
-                "in_target_any": sum(r["in_target"] for r in sel),
-                "worst_accepted_max_mm": max((r["max_mm"] for r in acc), default=None),
-                "worst_accepted_rot_deg": max((r["rot_deg"] for r in acc), default=None),
-                "median_accepted_ms": _median([r["total_ms"] for r in acc]),
-                "median_refused_ms": _median([r["total_ms"] for r in ref]),
-                "median_accepted_cached_ms": _median([r["total_cached_ms"] for r in acc]),
-                "covariance_results": len(d2),
-                "mahalanobis_d2_over_6": float(np.mean(d2)) / 6 if d2 else None,
-                **reachable_counts(sel),
-                **held_counts(sel),
+                **_figures([final_view(r) for r in sel]),
+                "first": {k: v for k, v in _figures(sel).items() if k in FIRST_KEYS},
+                "retried": len(retried),
+                "median_retry_ms": _median([f["retry_ms"] for f in retried]),
                 "plan_agreement": agreement(sel) if set_name != "adversarial" else {},
             })
     return out
+
+
+#: The figures of the first alignments a summary line keeps beside the cycle's.
+FIRST_KEYS = ("accepted_in_target", "accepted_outside_target", "accepted_above_2mm", "refused",
+              "accepted_adversarial", "median_accepted_ms", "median_refused_ms",
+              "mahalanobis_d2_over_6", "held_accepted_in_target", "reachable_in_target")
+
+
+def _figures(sel: list[dict]) -> dict:
+    acc = [r for r in sel if r["accepted"]]
+    ref = [r for r in sel if not r["accepted"]]
+    d2 = [r["d2"] for r in sel if r["d2"] is not None]
+    return {
+        "accepted_in_target": sum(r["in_target"] for r in acc),
+        "accepted_outside_target": sum(not r["in_target"] for r in acc),
+        "accepted_above_2mm": sum(r["max_mm"] > WRONG_MM for r in acc),
+        "refused": len(ref),
+        "accepted_adversarial": sum(r["set"] == "adversarial" for r in acc),
+        "in_target_any": sum(r["in_target"] for r in sel),
+        "worst_accepted_max_mm": max((r["max_mm"] for r in acc), default=None),
+        "worst_accepted_rot_deg": max((r["rot_deg"] for r in acc), default=None),
+        "median_accepted_ms": _median([r["total_ms"] for r in acc]),
+        "median_refused_ms": _median([r["total_ms"] for r in ref]),
+        "median_accepted_cached_ms": _median([r["total_cached_ms"] for r in acc]),
+        "covariance_results": len(d2),
+        "mahalanobis_d2_over_6": float(np.mean(d2)) / 6 if d2 else None,
+        **reachable_counts(sel),
+        **held_counts(sel),
+    }
 
 
 def _fmt(v, spec: str = ".2f") -> str:
@@ -255,18 +276,26 @@ def _fmt(v, spec: str = ".2f") -> str:
 
 
 def print_table(summary: list[dict]) -> None:
-    print(f"{'preset':<17} {'set':<11} {'n':>3} {'in tgt':>6} {'OUTSIDE':>7} {'refused':>7} "
-          f"{'worst acc mm':>12} {'med acc s':>9} {'med ref s':>9} {'d2/6':>6}")
+    """The summary: the cycle's figures (after the retry), the first alignment's beside the
+    counts and d2/6 ("1st"), the scenes retried and their retry's median time."""
+    print(f"{'preset':<17} {'set':<11} {'n':>3} {'in tgt':>6} {'1st':>3} {'OUTSIDE':>7} "
+          f"{'1st':>3} {'refused':>7} {'retried':>7} {'worst acc mm':>12} {'med acc s':>9} "
+          f"{'med ref s':>9} {'med retry s':>11} {'d2/6':>5} {'1st':>5}")
+    def secs(ms: float | None) -> str:
+        return _fmt(ms and ms / 1e3)
+
     for s in summary:
-        outside = (s["accepted_adversarial"] if s["set"] == "adversarial"
-                   else s["accepted_outside_target"])
+        first = s.get("first", s)
+        adv = s["set"] == "adversarial"
+        out = "accepted_adversarial" if adv else "accepted_outside_target"
         print(f"{s['preset']:<17} {s['set']:<11} {s['scenes']:>3} "
-              f"{s['accepted_in_target'] if s['set'] != 'adversarial' else '-':>6} "
-              f"{outside:>7} {s['refused']:>7} "
-              f"{_fmt(s['worst_accepted_max_mm']):>12} "
-              f"{_fmt(s['median_accepted_ms'] and s['median_accepted_ms'] / 1e3):>9} "
-              f"{_fmt(s['median_refused_ms'] and s['median_refused_ms'] / 1e3):>9} "
-              f"{_fmt(s['mahalanobis_d2_over_6']):>6}")
+              f"{'-' if adv else s['accepted_in_target']:>6} "
+              f"{'-' if adv else first['accepted_in_target']:>3} "
+              f"{s[out]:>7} {first[out]:>3} {s['refused']:>7} "
+              f"{s.get('retried', 0):>7} {_fmt(s['worst_accepted_max_mm']):>12} "
+              f"{secs(s['median_accepted_ms']):>9} {secs(s['median_refused_ms']):>9} "
+              f"{secs(s.get('median_retry_ms')):>11} {_fmt(s['mahalanobis_d2_over_6']):>5} "
+              f"{_fmt(first['mahalanobis_d2_over_6']):>5}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -300,6 +329,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--check", action="store_true",
                     help="check the acceptance criteria at the end: exit 1 when one fails, "
                          "printing which")
+    ap.add_argument("--retry", action=argparse.BooleanOptionalAction, default=True,
+                    help="the cell's retry with more frames where a result is refused only as "
+                         "uncertain, as a cell with the default [retry] does (default on; "
+                         "--no-retry: the first alignment alone)")
     ap.add_argument("--registration", default="",
                     help="JSON object of registration settings to override, for experiments "
                          "(as bench.pose_bench --registration)")
@@ -333,6 +366,8 @@ def main(argv: list[str] | None = None) -> int:
             "adversarial": args.adversarial, "seed": args.seed}
     if REGISTRATION_OVERRIDES:
         meta["registration"] = REGISTRATION_OVERRIDES
+    if args.retry:
+        meta["retry"] = retry_meta(RETRY)
     done = _resumed(out, meta) if args.resume else {}
     if done is None:
         ap.error(f"--resume: {out} is from a run with other arguments; give another --out "
@@ -347,17 +382,15 @@ def main(argv: list[str] | None = None) -> int:
                     row = {**row, **_replan(spec)}
                 rows.append(row)
                 continue
-            row = run_scene(spec, scenes_dir)
+            row = run_scene(spec, scenes_dir, RETRY if args.retry else None)
             rows.append(row)
-            verdict = ("ACC" if row["in_target"] and row["set"] != "adversarial"
-                       else "ACC-WRONG") if row["accepted"] else "ref"
             codes = ",".join(r["code"] for r in row["reasons"]) if not row["accepted"] else ""
             what = ",".join(f"{k}={v}" for k, v in row["opts"].items())
             print(f"{row['name']:<28} {row['part']:<8} {what:<20} d {row['distance_m']:.2f} m "
-                  f"az {row['azimuth_deg']:5.1f} tilt {row['tilt_deg']:4.1f}  {verdict:<9} "
-                  f"mean {row['mean_mm']:8.3f} max {row['max_mm']:8.3f} mm "
-                  f"rot {row['rot_deg']:7.3f}  {row['total_ms'] / 1e3:6.2f} s {codes}",
-                  flush=True)
+                  f"az {row['azimuth_deg']:5.1f} tilt {row['tilt_deg']:4.1f}  "
+                  f"{verdict(row):<9} mean {row['mean_mm']:8.3f} max {row['max_mm']:8.3f} mm "
+                  f"rot {row['rot_deg']:7.3f}  {row['total_ms'] / 1e3:6.2f} s {codes}"
+                  f"{retry_note(row)}", flush=True)
             # written after every scene, so a run stopped early keeps what it measured
             out.write_text(json.dumps({"args": meta, "complete": len(rows) == len(specs),
                                        "rows": rows, "summary": summarize(rows)}, indent=1))
@@ -369,7 +402,7 @@ def main(argv: list[str] | None = None) -> int:
           "ratio of the fit's own sigma to plan's):")
     print_agreement(summary)
     print("by distance (thirds of each preset's mounting range):")
-    print_reach(rows)
+    print_reach([final_view(r) for r in rows])
     print(f"wrote {out}")
     if args.check:
         return check(summary)

@@ -131,7 +131,7 @@ def write_scene(out_dir: str | Path, part: str | Path = "bracket", C: np.ndarray
                 intrinsics: Intrinsics | None = None, distractors: int = 2, clamp: bool = True,
                 missing_part: bool = False, swap_part: str | None = None,
                 occlusion: float = 0.0, camera_model: int = CAMERA_MODEL,
-                camera: CameraPreset | str | None = None) -> Path:
+                camera: CameraPreset | str | None = None, more_frames: int = 0) -> Path:
     """Render a scene folder (layout in this module's docstring); returns its path.
 
     ``part`` is a sample part name or a mesh file (``units``, base frame, nominal placement);
@@ -143,10 +143,15 @@ def write_scene(out_dir: str | Path, part: str | Path = "bracket", C: np.ndarray
     ``camera`` renders with a preset of ``cad.camera_presets`` (its pixels and noise; ``noise``
     None keeps the preset's, "clean" takes it away); without one the camera is the Kinect v2
     with ``noise`` (default "kinect_v2") and ``intrinsics``, as always.
+    ``more_frames`` renders that many frames after the ``n_frames``, each from a stream of its
+    own: the first ``n_frames`` are those of the same call without them, bit for bit (a
+    camera's further frames of the same scene, with the same frame-invariant pattern).
     """
     out = Path(out_dir)
     if n_frames < 1:
         raise ValueError(f"write_scene: n_frames must be at least 1, got {n_frames}")
+    if more_frames < 0:
+        raise ValueError(f"write_scene: more_frames must be >= 0, got {more_frames}")
     if not 0.0 <= occlusion < 1.0:
         raise ValueError(f"write_scene: occlusion must be in [0, 1), got {occlusion}")
     if swap_part is not None and swap_part not in ALL_PARTS:
@@ -171,6 +176,8 @@ def write_scene(out_dir: str | Path, part: str | Path = "bracket", C: np.ndarray
     name, model_path, nominal = _resolve_part(part, units)
 
     layout_ss, frame_ss = _streams(seed, n_frames)
+    # after the pattern's stream (n_frames + 1), which the first frames' pattern depends on
+    frame_ss += np.random.SeedSequence(seed).spawn(n_frames + 2 + more_frames)[n_frames + 2:]
     rendered = None if missing_part else (swap_part or name)
     meshes = _layout(nominal, C, layout_ss, swap_part, missing_part, clamp, distractors,
                      occlusion, T_bc, K)
@@ -201,6 +208,8 @@ def write_scene(out_dir: str | Path, part: str | Path = "bracket", C: np.ndarray
         "clamp": clamp, "source_model": str(model_path), "noise": asdict(noise_model),
         "intrinsics": asdict(K), "camera_model": camera_model,
     }
+    if more_frames:
+        meta["more_frames"] = more_frames
     if preset is not None:  # scenes of the default camera keep their bytes
         meta["camera"] = preset.name
         meta["camera_kind"] = preset.kind
@@ -208,7 +217,7 @@ def write_scene(out_dir: str | Path, part: str | Path = "bracket", C: np.ndarray
             meta["noise_kind"] = "triangulation"
     _write_json(out / "scene.json", meta)
     log.info("scene %s: part %s (rendered %s), %d frames, seed %d", out, name, rendered,
-             n_frames, seed)
+             len(names), seed)
     return out
 
 

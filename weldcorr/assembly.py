@@ -13,7 +13,13 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from weldcorr.config.cell import SAMPLE_PREFIX, CellConfig, PartConfig, format_validation_error
+from weldcorr.config.cell import (
+    SAMPLE_PREFIX,
+    CellConfig,
+    PartConfig,
+    RetryConfig,
+    format_validation_error,
+)
 from weldcorr.config.pipeline import PipelineConfig, load_pipeline_config
 from weldcorr.errors import ConfigError, InputError
 
@@ -45,11 +51,15 @@ def pipeline_for(cfg: CellConfig, part: str) -> PipelineConfig:
 def retry_pipeline_for(cfg: CellConfig, part: str) -> PipelineConfig:
     """The ``PipelineConfig`` of ``part`` for a cycle's retry with more frames: the part's own,
     with the uncertainty limits no looser than ``[retry]``'s."""
-    base = pipeline_for(cfg, part)
-    r = cfg.retry
+    return retry_pipeline(pipeline_for(cfg, part), cfg.retry)
+
+
+def retry_pipeline(base: PipelineConfig, retry: RetryConfig) -> PipelineConfig:
+    """``base`` for a retry with more frames: the uncertainty limits no looser than
+    ``retry``'s, every other setting as it is (the cycle's, and the camera benchmark's)."""
     gates = base.gates.model_copy(update={
-        "max_uncertainty_deg": min(base.gates.max_uncertainty_deg, r.max_uncertainty_deg),
-        "max_uncertainty_mm": min(base.gates.max_uncertainty_mm, r.max_uncertainty_mm)})
+        "max_uncertainty_deg": min(base.gates.max_uncertainty_deg, retry.max_uncertainty_deg),
+        "max_uncertainty_mm": min(base.gates.max_uncertainty_mm, retry.max_uncertainty_mm)})
     return base.model_copy(update={"gates": gates})
 
 

@@ -96,7 +96,8 @@ def test_agreement_counts_verdicts_and_sigma_ratios():
 
 def test_resume_and_check_on_a_finished_run(tmp_path, capsys):
     args = ["--presets", "d415", "--parts", "bracket", "--local", "2", "--global", "1",
-            "--adversarial", "1", "--seed", "0", "--out", str(tmp_path), "--resume"]
+            "--adversarial", "1", "--seed", "0", "--out", str(tmp_path), "--resume",
+            "--no-retry"]  # the rows' args: a run without the retry
     specs = scene_specs(["d415"], ["bracket"], {"local": 2, "global": 1, "adversarial": 1}, 0)
     rows = [_row("d415", s["set"], int(s["name"][-3:]),
                  accepted=s["set"] != "adversarial", in_target=s["set"] != "adversarial")
@@ -146,7 +147,7 @@ def test_replan_recomputes_plans_columns_from_the_specs(tmp_path):
     (tmp_path / "results.json").write_text(json.dumps({"args": meta, "rows": rows}))
     assert main(["--presets", "kinect_v2", "--parts", "flange", "--local", "2", "--global",
                  "0", "--adversarial", "0", "--seed", "0", "--out", str(tmp_path),
-                 "--resume", "--replan"]) == 0
+                 "--resume", "--replan", "--no-retry"]) == 0
     new = json.loads((tmp_path / "results.json").read_text())["rows"]
     assert [r["name"] for r in new] == [s["name"] for s in specs]
     for r in new:  # the flange seen by the default camera's kind: finite, within the gates

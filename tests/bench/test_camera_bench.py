@@ -53,7 +53,7 @@ def test_specs_follow_the_seed_rule_and_the_placement_ranges():
 
 def test_smoke_run_writes_consistent_results(tmp_path, capsys):
     rc = main(["--presets", "kinect_v2,d435", "--parts", "bracket", "--local", "1",
-               "--global", "0", "--adversarial", "1", "--out", str(tmp_path)])
+               "--global", "0", "--adversarial", "1", "--seed", "0", "--out", str(tmp_path)])
     assert rc == 0
     data = json.loads((tmp_path / "results.json").read_text())
     assert data["complete"] is True and len(data["rows"]) == 4
