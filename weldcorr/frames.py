@@ -164,6 +164,36 @@ def median_at(frames: Sequence[np.ndarray], pixels: np.ndarray, min_valid: int) 
     return _median_flat(flat, min_valid)
 
 
+def _first_set_bit_table(bits: int) -> np.ndarray:
+    """For each mask below 2**bits: 1 + the index of its lowest set bit, 0 for none."""
+    table = np.zeros(1 << bits, dtype=np.intp)
+    for b in reversed(range(bits)):
+        table[(np.arange(1 << bits) >> b) & 1 == 1] = b + 1
+    return table
+
+
+_FIRST_SET_BIT = {8: _first_set_bit_table(8), 16: _first_set_bit_table(16)}
+
+
+def _first_equal(zk: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """(N,) the first row i >= 1 of the (F, N) ``zk`` with ``zk[i] == z``, 0 where none.
+
+    One bit per row (row i: bit i - 1) and a table of each mask's lowest set bit: a few
+    passes over small integers instead of a masked assignment per row."""
+    F = len(zk)
+    if F - 1 > 16:
+        first = np.zeros(zk.shape[1], dtype=np.intp)
+        for i in reversed(range(1, F)):
+            first[zk[i] == z] = i
+        return first
+    width = 8 if F - 1 <= 8 else 16
+    dtype = np.uint8 if width == 8 else np.uint16
+    mask = np.zeros(zk.shape[1], dtype=dtype)
+    for i in range(1, F):
+        mask |= (zk[i] == z).astype(dtype) << dtype(i - 1)
+    return _FIRST_SET_BIT[width].take(mask)
+
+
 def _median_flat(flat: list[np.ndarray], min_valid: int) -> np.ndarray:
     """The per-row median of the (N, 3) float32 arrays ``flat`` (one per frame)."""
     F, N = len(flat), flat[0].shape[0]
@@ -172,19 +202,14 @@ def _median_flat(flat: list[np.ndarray], min_valid: int) -> np.ndarray:
         out = flat[0].copy()
         out[~valid[0]] = np.nan
         return out
-    zk = np.stack([p[:, 2] for p in flat])
-    zk[~valid] = np.inf  # no return sorts last
+    zk = np.where(valid, np.stack([p[:, 2] for p in flat]), np.float32(np.inf))  # none last
     s = _transposition_sort(zk) if F <= _NETWORK_MAX_FRAMES else np.sort(zk, axis=0)
     n = valid.sum(axis=0)
     cols = np.arange(N)
     z_lo = s[np.clip((n - 1) // 2, 0, F - 1), cols]
     z_hi = s[np.clip(n // 2, 0, F - 1), cols]
     # the point of the frame holding the median depth; the mean of the middle two for an even count
-    i_lo = np.zeros(N, dtype=np.intp)
-    i_hi = np.zeros(N, dtype=np.intp)
-    for i in reversed(range(1, F)):
-        i_lo[zk[i] == z_lo] = i
-        i_hi[zk[i] == z_hi] = i
+    i_lo, i_hi = _first_equal(zk, z_lo), _first_equal(zk, z_hi)
     every = np.concatenate(flat)  # (F*N, 3)
     out = np.take(every, i_lo * N + cols, axis=0)
     even = np.flatnonzero(i_hi != i_lo)
