@@ -15,6 +15,12 @@ refused, the worst accepted error, median times accepted / refused, and the cali
 predicted covariance (mean squared Mahalanobis distance of the true error / 6, 1 when the
 prediction is right; over the results with a finite covariance).
 
+The cell's retry is counted (``bench.camera_retry``; ``--no-retry`` to leave it out): a scene
+refused only as uncertain gets ``[retry] frames`` more frames of the same scene, aligned together
+under the ``[retry]`` limits, up to ``[retry] rounds`` times, with ``RetryConfig``'s defaults.
+The figures above are of each scene as the cycle ends it, those of the first alignment beside
+them (``bench.camera_summary``).
+
 Beside each scene, before the fit, ``weldcorr plan``'s prediction from the scene's camera pose,
 its preset and the part at its true pose (``plan_sigma_mm``, ``plan_sigma_deg``,
 ``plan_acceptable``), and per preset and set how it agrees with the pipeline
@@ -42,7 +48,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import statistics
 import sys
 import tempfile
 import time
@@ -50,15 +55,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.camera_acceptance import (
-    agreement,
-    check,
-    held_counts,
-    plan_columns,
-    print_agreement,
-    print_reach,
-    reachable_counts,
-)
+from bench.camera_acceptance import check, plan_columns, print_agreement, print_reach
 from bench.camera_retry import (
     RETRY,
     MoreFrames,
@@ -70,7 +67,8 @@ from bench.camera_retry import (
     score,
     verdict,
 )
-from bench.pose_bench import REGISTRATION_OVERRIDES, WRONG_MM, json_overrides, pipeline_config
+from bench.camera_summary import print_table, summarize
+from bench.pose_bench import REGISTRATION_OVERRIDES, json_overrides, pipeline_config
 from weldcorr.config.cell import RetryConfig
 
 #: The parts of the benchmark: the six sample parts (the pipe is weakly held on purpose).
@@ -208,94 +206,6 @@ def _frames(preset: str) -> int:
     from cad.camera_presets import PRESETS
 
     return PRESETS[preset].frames
-
-
-def _median(values: list[float]) -> float | None:
-    return float(statistics.median(values)) if values else None
-
-
-def summarize(rows: list[dict]) -> list[dict]:
-    """One line per preset and set, and per preset over the ±50 and ±150 mm sets ("all"),
-    judged on each scene as the cell's cycle ends it (``camera_retry.final_view``: after the
-    retry with more frames, where the run had it); ``first`` holds the same figures of the
-    first alignments alone, ``retried`` counts the scenes the retry took more frames of and
-    ``median_retry_ms`` their retry's alignment time. ``accepted_adversarial`` counts accepted
-    scenes of the adversarial set (each a failure). plan's agreement is with the first
-    alignment (plan predicts the preset's frames)."""
-    out = []
-    keys = list(dict.fromkeys((r["preset"], r["set"]) for r in rows))  # in the run's order
-    for preset in dict.fromkeys(k[0] for k in keys):
-        for set_name in [k[1] for k in keys if k[0] == preset] + ["all"]:
-            sel = [r for r in rows if r["preset"] == preset and (
-                r["set"] == set_name or (set_name == "all" and r["set"] != "adversarial"))]
-            if not sel:
-                continue
-            retried = [r["final"] for r in sel if r.get("final", {}).get("rounds")]
-            out.append({
-                "preset": preset, "set": set_name, "scenes": len(sel),
-                **_figures([final_view(r) for r in sel]),
-                "first": {k: v for k, v in _figures(sel).items() if k in FIRST_KEYS},
-                "retried": len(retried),
-                "median_retry_ms": _median([f["retry_ms"] for f in retried]),
-                "plan_agreement": agreement(sel) if set_name != "adversarial" else {},
-            })
-    return out
-
-
-#: The figures of the first alignments a summary line keeps beside the cycle's.
-FIRST_KEYS = ("accepted_in_target", "accepted_outside_target", "accepted_above_2mm", "refused",
-              "accepted_adversarial", "median_accepted_ms", "median_refused_ms",
-              "mahalanobis_d2_over_6", "held_accepted_in_target", "reachable_in_target")
-
-
-def _figures(sel: list[dict]) -> dict:
-    acc = [r for r in sel if r["accepted"]]
-    ref = [r for r in sel if not r["accepted"]]
-    d2 = [r["d2"] for r in sel if r["d2"] is not None]
-    return {
-        "accepted_in_target": sum(r["in_target"] for r in acc),
-        "accepted_outside_target": sum(not r["in_target"] for r in acc),
-        "accepted_above_2mm": sum(r["max_mm"] > WRONG_MM for r in acc),
-        "refused": len(ref),
-        "accepted_adversarial": sum(r["set"] == "adversarial" for r in acc),
-        "in_target_any": sum(r["in_target"] for r in sel),
-        "worst_accepted_max_mm": max((r["max_mm"] for r in acc), default=None),
-        "worst_accepted_rot_deg": max((r["rot_deg"] for r in acc), default=None),
-        "median_accepted_ms": _median([r["total_ms"] for r in acc]),
-        "median_refused_ms": _median([r["total_ms"] for r in ref]),
-        "median_accepted_cached_ms": _median([r["total_cached_ms"] for r in acc]),
-        "covariance_results": len(d2),
-        "mahalanobis_d2_over_6": float(np.mean(d2)) / 6 if d2 else None,
-        **reachable_counts(sel),
-        **held_counts(sel),
-    }
-
-
-def _fmt(v, spec: str = ".2f") -> str:
-    return "-" if v is None else format(v, spec)
-
-
-def print_table(summary: list[dict]) -> None:
-    """The summary: the cycle's figures (after the retry), the first alignment's beside the
-    counts and d2/6 ("1st"), the scenes retried and their retry's median time."""
-    print(f"{'preset':<17} {'set':<11} {'n':>3} {'in tgt':>6} {'1st':>3} {'OUTSIDE':>7} "
-          f"{'1st':>3} {'refused':>7} {'retried':>7} {'worst acc mm':>12} {'med acc s':>9} "
-          f"{'med ref s':>9} {'med retry s':>11} {'d2/6':>5} {'1st':>5}")
-    def secs(ms: float | None) -> str:
-        return _fmt(ms and ms / 1e3)
-
-    for s in summary:
-        first = s.get("first", s)
-        adv = s["set"] == "adversarial"
-        out = "accepted_adversarial" if adv else "accepted_outside_target"
-        print(f"{s['preset']:<17} {s['set']:<11} {s['scenes']:>3} "
-              f"{'-' if adv else s['accepted_in_target']:>6} "
-              f"{'-' if adv else first['accepted_in_target']:>3} "
-              f"{s[out]:>7} {first[out]:>3} {s['refused']:>7} "
-              f"{s.get('retried', 0):>7} {_fmt(s['worst_accepted_max_mm']):>12} "
-              f"{secs(s['median_accepted_ms']):>9} {secs(s['median_refused_ms']):>9} "
-              f"{secs(s.get('median_retry_ms')):>11} {_fmt(s['mahalanobis_d2_over_6']):>5} "
-              f"{_fmt(first['mahalanobis_d2_over_6']):>5}")
 
 
 def main(argv: list[str] | None = None) -> int:
