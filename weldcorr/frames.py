@@ -159,9 +159,23 @@ def median_organized(frames: Sequence[np.ndarray], min_valid: int) -> np.ndarray
 def median_at(frames: Sequence[np.ndarray], pixels: np.ndarray, min_valid: int) -> np.ndarray:
     """(K, 3) float32: ``median_organized(frames, min_valid)`` at the flat pixel indices
     ``pixels`` only, the same values, without combining the rest of the image."""
+    return medians_at(frames, pixels, (min_valid,))[0]
+
+
+def medians_at(frames: Sequence[np.ndarray], pixels: np.ndarray,
+               min_valids: Sequence[int]) -> list[np.ndarray]:
+    """``median_at(frames, pixels, m)`` for each ``m`` of ``min_valids``, the frames gathered
+    and combined once (only the pixels with too few returns differ)."""
     idx = np.asarray(pixels, dtype=np.intp)
     flat = [np.asarray(np.asarray(f).reshape(-1, 3)[idx], dtype=np.float32) for f in frames]
-    return _median_flat(flat, min_valid)
+    median, n = _median_and_counts(flat)
+    out = []
+    for k, min_valid in enumerate(min_valids):
+        m = median if k == len(min_valids) - 1 else median.copy()
+        if n is not None:
+            m[n < max(1, min_valid)] = np.nan
+        out.append(m)
+    return out
 
 
 def _first_set_bit_table(bits: int) -> np.ndarray:
@@ -196,12 +210,21 @@ def _first_equal(zk: np.ndarray, z: np.ndarray) -> np.ndarray:
 
 def _median_flat(flat: list[np.ndarray], min_valid: int) -> np.ndarray:
     """The per-row median of the (N, 3) float32 arrays ``flat`` (one per frame)."""
+    out, n = _median_and_counts(flat)
+    if n is not None:
+        out[n < max(1, min_valid)] = np.nan
+    return out
+
+
+def _median_and_counts(flat: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None]:
+    """``_median_flat`` before the rows with too few returns are set NaN, and how many
+    returns each row has (None for one frame: its rows without a return are NaN already)."""
     F, N = len(flat), flat[0].shape[0]
     valid = np.stack([return_mask(p) for p in flat])  # (F, N)
     if F == 1:
         out = flat[0].copy()
         out[~valid[0]] = np.nan
-        return out
+        return out, None
     zk = np.where(valid, np.stack([p[:, 2] for p in flat]), np.float32(np.inf))  # none last
     s = _transposition_sort(zk) if F <= _NETWORK_MAX_FRAMES else np.sort(zk, axis=0)
     n = valid.sum(axis=0)
@@ -214,8 +237,7 @@ def _median_flat(flat: list[np.ndarray], min_valid: int) -> np.ndarray:
     out = np.take(every, i_lo * N + cols, axis=0)
     even = np.flatnonzero(i_hi != i_lo)
     out[even] = 0.5 * (out[even] + np.take(every, i_hi[even] * N + even, axis=0))
-    out[n < max(1, min_valid)] = np.nan
-    return out
+    return out, n
 
 
 def median_voxel(

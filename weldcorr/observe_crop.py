@@ -147,7 +147,9 @@ def crop_plan(frames, T_bc, box, cfg: PipelineConfig, need: int,
     pairs = ray_angle_pairs((H, W), e.connectivity) if e.enabled else {}
     keys = list(pairs)
     idx = np.concatenate([sample] + [np.concatenate(pairs[k]) for k in keys])
-    med = fr.median_at(frames, idx, need)
+    sparse_wanted = with_sparse and e.enabled
+    med, *sparse_med = fr.medians_at(frames, idx, (need, cfg.frames.ray_min_frames)
+                                     if sparse_wanted else (need,))
     canvas = np.full((H * W, 3), np.nan, dtype=np.float32)  # the median at the sample pixels
     canvas[sample] = med[:len(sample)]
     intrinsics = intrinsics_for(cfg.model.camera, canvas.reshape(H, W, 3))
@@ -170,8 +172,8 @@ def crop_plan(frames, T_bc, box, cfg: PipelineConfig, need: int,
         return ray_angles(out)
 
     sparse_angles = None
-    if with_sparse and e.enabled:
-        sparse_angles = angles(fr.median_at(frames, idx, cfg.frames.ray_min_frames))
+    if sparse_wanted:
+        sparse_angles = angles(sparse_med[0])
     log.debug("image crop rows %d:%d, columns %d:%d (%.1f %% of the image)", crop.r0,
               crop.r1, crop.c0, crop.c1, 100 * crop.share)
     return CropPlan(crop, intrinsics, angles(med), sparse_angles)

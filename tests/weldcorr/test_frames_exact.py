@@ -99,3 +99,13 @@ def test_median_organized_of_real_sized_frames_is_the_reference() -> None:
     pixels = np.arange(0, 4800, 7)
     assert _same(fr.median_at(frames, pixels, 3),
                  _median_flat_reference([p[pixels] for p in flat], 3))
+
+
+def test_medians_at_are_median_at_of_each_min_valid() -> None:
+    frames = [f.reshape(60, 80, 3) for f in _frames(5, 4800, seed=4)]
+    pixels = np.arange(3, 4800, 5)
+    both = fr.medians_at(frames, pixels, (3, 1))
+    assert len(both) == 2
+    for got, min_valid in zip(both, (3, 1), strict=True):
+        assert _same(got, fr.median_at(frames, pixels, min_valid))
+    assert np.isnan(both[0]).sum() > np.isnan(both[1]).sum()  # the two differ
