@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from weldcorr.filters.voxel import voxel_means
@@ -35,9 +37,17 @@ def row_norms(v: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("ij,ij->i", v, v))
 
 
+def vector_norm(v: np.ndarray) -> float:
+    """``float(np.linalg.norm(v))`` bit for bit; for a 1-D float64 array (the solvers' steps)
+    sqrt(v . v) as numpy computes it there, without its argument handling."""
+    if isinstance(v, np.ndarray) and v.dtype == np.float64 and v.ndim == 1:
+        return math.sqrt(float(v.dot(v)))
+    return float(np.linalg.norm(v))
+
+
 def rotation_from_vector(omega: np.ndarray) -> np.ndarray:
     """Rodrigues: rotation vector (radians) -> 3x3 rotation matrix."""
-    theta = float(np.linalg.norm(omega))
+    theta = vector_norm(omega)
     if theta < 1e-12:
         return np.eye(3) + skew(omega)
     k = skew(omega / theta)

@@ -29,6 +29,7 @@ from weldcorr.registration.geometry import (
     transform,
     translation,
     twist_to_matrix,
+    vector_norm,
     voxel_downsample,
 )
 
@@ -81,14 +82,15 @@ def _normal_equations(p, n, q, r_pl, e, kind, c, w_p2p, w=None, wp=None):
         # d e / d(omega, v) = [-[p]x, I]; with [p]x^T [p]x = |p|^2 I - p p^T in closed form.
         if wp is None:
             wp = w_p2p * kernels.weights(kind, row_norms(e), c)
+        # column sums by einsum: the rows added in order, as ``.sum(axis=0)`` does, faster
         pw = p * wp[:, None]
-        sum_s = skew(pw.sum(axis=0))
+        sum_s = skew(np.einsum("ij->j", pw))
         H[:3, :3] += np.eye(3) * float(np.einsum("ij,ij->", pw, p)) - pw.T @ p
         H[:3, 3:] += sum_s
         H[3:, :3] -= sum_s
         H[3:, 3:] += wp.sum() * np.eye(3)
-        g[:3] += cross_rows(pw, e).sum(axis=0)
-        g[3:] += (wp[:, None] * e).sum(axis=0)
+        g[:3] += np.einsum("ij->j", cross_rows(pw, e))
+        g[3:] += np.einsum("ij->j", wp[:, None] * e)
     return H, g, int(np.count_nonzero(w))
 
 
@@ -123,7 +125,12 @@ def _run_level(model, tree: NearestIndex, T, level: LevelConfig, cfg: LocalConfi
         # the pairs by index: ``take`` selects the same rows as a boolean mask, faster
         sel = np.flatnonzero(ok)
         Pk, Nk, q = P.take(sel, axis=0), N.take(sel, axis=0), Q.take(idx.take(sel), axis=0)
-        p, n, r_pl, e = _residuals(Pk, Nk, q, T, w_p2p)
+        if n_now is None:
+            p, n, r_pl, e = _residuals(Pk, Nk, q, T, w_p2p)
+        else:  # = _residuals(Pk, Nk, q, T): ``transform`` and ``@ R.T`` do not mix rows
+            p, n = p.take(sel, axis=0), n_now.take(sel, axis=0)
+            e = p - q
+            r_pl = np.einsum("ij,ij->i", n, e)
         # the kernel's weights and cost of the same residuals, computed once (= _cost)
         w, base = kernels.weights_and_cost(kind, r_pl, c)
         wp = None
@@ -150,8 +157,8 @@ def _run_level(model, tree: NearestIndex, T, level: LevelConfig, cfg: LocalConfi
         else:
             return T, it, True  # no step lowers the cost: at a minimum for these pairs
         T = T_new
-        if (np.linalg.norm(delta[3:]) < solver.translation_epsilon_m
-                and np.linalg.norm(delta[:3]) < solver.rotation_epsilon_rad):
+        if (vector_norm(delta[3:]) < solver.translation_epsilon_m
+                and vector_norm(delta[:3]) < solver.rotation_epsilon_rad):
             return T, it, True
     return T, level.max_iterations, False
 

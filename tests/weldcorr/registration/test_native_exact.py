@@ -1,7 +1,8 @@
 """The ICP's faster code gives the same bits as the plain formulas it replaces.
 
 Each rewritten piece (the kernels' weights and cost computed together, the Jacobian written in
-place, the pairs gathered by index) is run beside a
+place, the pairs gathered by index, their points and normals taken from the transformed set,
+column sums by einsum, the step's length without ``np.linalg.norm``) is run beside a
 straightforward reference (the formula as first written, kept here) on random data, and the
 results must be equal bit for bit, not merely close.
 """
@@ -168,3 +169,34 @@ def test_run_level_matches_the_reference(bracket_problem, level_index, with_view
     assert got[0].tobytes() == ref[0].tobytes() and got[1:] == ref[1:]
     assert got[1] > 1  # the level iterated: the comparison covers the LM steps
 
+
+
+def test_vector_norm_is_numpys_norm():
+    from weldcorr.registration.geometry import vector_norm
+
+    rng = np.random.default_rng(8)
+    for v in rng.normal(0.0, 1.0, (2000, 3)) * np.exp(rng.normal(0.0, 8.0, (2000, 1))):
+        assert vector_norm(v) == float(np.linalg.norm(v))
+    for v in (np.zeros(3), np.array([3.0, 4.0]), np.float32([1.1, 2.2, 3.3]),
+              np.arange(6.0).reshape(2, 3)):  # other dtypes and shapes: numpy's own
+        assert vector_norm(v) == float(np.linalg.norm(v))
+
+
+@pytest.mark.parametrize("n_rows", [7, 1000, 4321])
+def test_column_sums_by_einsum_are_the_row_by_row_sums(n_rows):
+    # _normal_equations sums (N, 3) columns with einsum; .sum(axis=0) adds the rows in order
+    rng = np.random.default_rng(n_rows)
+    x = rng.normal(size=(n_rows, 3)) * np.exp(rng.normal(0.0, 3.0, (n_rows, 3)))
+    assert _same(np.einsum("ij->j", x), x.sum(axis=0))
+
+
+def test_rows_of_a_transform_are_the_transform_of_the_rows():
+    # _run_level takes the pairs' points and normals from the transformed set
+    rng = np.random.default_rng(9)
+    for _ in range(50):
+        n = int(rng.integers(6, 20000))
+        P = rng.normal(0.0, 0.1, (n, 3))
+        T = twist_to_matrix(rng.normal(0.0, 0.3, 6))
+        sel = np.flatnonzero(rng.random(n) < rng.random())
+        assert _same(transform(T, P).take(sel, axis=0), transform(T, P.take(sel, axis=0)))
+        assert _same((P @ T[:3, :3].T).take(sel, axis=0), P.take(sel, axis=0) @ T[:3, :3].T)
