@@ -28,6 +28,7 @@ def _weighted_gram(w: np.ndarray, cols: list[np.ndarray | None]) -> np.ndarray:
     m = len(cols)
     G = np.empty((w.shape[0], m, m))
     wc = [w if col is None else w * col for col in cols]
+    buf = np.empty_like(w)  # the products, one after another (no new array each)
     for i in range(m):
         for j in range(i, m):
             if cols[j] is None:
@@ -35,8 +36,10 @@ def _weighted_gram(w: np.ndarray, cols: list[np.ndarray | None]) -> np.ndarray:
             elif cols[i] is None:
                 prod = wc[j]
             else:
-                prod = wc[i] * cols[j]
-            G[:, i, j] = G[:, j, i] = prod.sum(axis=1)
+                prod = np.multiply(wc[i], cols[j], out=buf)
+            np.add.reduce(prod, axis=1, out=G[:, i, j])  # = prod.sum(axis=1)
+            if i != j:
+                G[:, j, i] = G[:, i, j]
     return G
 
 
