@@ -45,9 +45,10 @@ class NearestIndex:
         if have == k and m and np.isfinite(q).all():
             # the common case (the ICP's): every query finite, k neighbours to be had; the
             # answers need no padding, only the ones at the bound or beyond marked missing
-            found, d2 = self._nns.knn_search(o3d.core.Tensor(q), k)
+            # ``from_numpy`` shares q's memory (no copy; q is not changed while Open3D reads it)
+            found, d2 = self._nns.knn_search(o3d.core.Tensor.from_numpy(q), k)
             d = np.sqrt(d2.numpy().reshape(m, k)).astype(np.float64, copy=False)
-            idx = found.numpy().reshape(m, k).astype(np.intp)
+            idx = found.numpy().reshape(m, k).astype(np.intp, copy=False)
             far = ~(d < distance_upper_bound)
             if far.any():
                 d[far], idx[far] = np.inf, n
