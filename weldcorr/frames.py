@@ -151,9 +151,21 @@ def _transposition_sort(z: np.ndarray) -> np.ndarray:
 
 def median_organized(frames: Sequence[np.ndarray], min_valid: int) -> np.ndarray:
     """Per-pixel median of organized frames of one shape; NaN where fewer than ``min_valid``."""
+    return median_and_returns(frames, min_valid)[0]
+
+
+def median_and_returns(frames: Sequence[np.ndarray], min_valid: int
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """``median_organized(frames, min_valid)`` and ``returns_per_pixel(frames)``, the returns
+    counted once for both."""
     flat = [np.asarray(f, dtype=np.float32).reshape(-1, 3) for f in frames]
     H, W = np.shape(frames[0])[:2]
-    return _median_flat(flat, min_valid).reshape(H, W, 3)
+    median, n = _median_and_counts(flat)
+    if n is None:  # one frame: its returns
+        n = return_mask(flat[0]).astype(np.intp)
+    else:
+        median[n < max(1, min_valid)] = np.nan
+    return median.reshape(H, W, 3), n
 
 
 def median_at(frames: Sequence[np.ndarray], pixels: np.ndarray, min_valid: int) -> np.ndarray:
@@ -279,6 +291,14 @@ def combine_frames(
     """Combine frames of one capture: per-pixel median when organized and of one shape, else per
     voxel. ``min_valid`` is capped at the number of frames. Returns an organized or ``(N, 3)``
     array in the frames' own coordinates."""
+    return combine_frames_counted(frames, min_valid, voxel_m)[0]
+
+
+def combine_frames_counted(
+    frames: Sequence[np.ndarray], min_valid: int = 3, voxel_m: float = 0.002
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """``combine_frames`` and, where the frames are combined per pixel, ``returns_per_pixel``
+    of them (None per voxel), counted on the way."""
     if not frames:
         raise InputError("no frames given")
     need = min(max(1, int(min_valid)), len(frames))
@@ -288,10 +308,15 @@ def combine_frames(
             listed = ", ".join(f"{w}x{h}" for h, w, _ in sorted(shapes))
             raise InputError(f"the frames of one capture must have one image size; got {listed} "
                              "(frames from different cameras or captures?)")
-        return median_organized(frames, need)
+        median, returns = median_and_returns(frames, need)
+        if not all(np.asarray(f).dtype == np.float32 for f in frames):
+            # counted on the float32 copies the median reads; a float64 frame's own returns
+            # can differ (a coordinate below float32's range reads 0 there)
+            returns = returns_per_pixel(frames)
+        return median, returns
     if len(frames) > 1:
         log.info("frames are unorganized or differ in shape %s: median per voxel", sorted(shapes))
-    return median_voxel(frames, voxel_m, need)
+    return median_voxel(frames, voxel_m, need), None
 
 
 def returns_per_pixel(frames: Sequence[np.ndarray]) -> np.ndarray:

@@ -114,10 +114,11 @@ def _combine(frames, cfg: PipelineConfig, with_sparse: bool, need: int) -> _Comb
     """Several frames -> one, per pixel (organized) or per voxel; with ``with_sparse`` also the
     pixels with ``frames.ray_min_frames`` to ``need - 1`` returns, for the ray step only."""
     fc = cfg.frames
-    combined = fr.combine_frames(frames, fc.ray_min_frames if with_sparse else need, fc.voxel_m)
+    combined, returns = fr.combine_frames_counted(frames, fc.ray_min_frames if with_sparse
+                                                  else need, fc.voxel_m)
     if not with_sparse:
         return _Combined(combined)
-    few = np.flatnonzero(fr.returns_per_pixel(frames) < need)
+    few = np.flatnonzero((fr.returns_per_pixel(frames) if returns is None else returns) < need)
     median = np.array(combined, copy=True)
     median.reshape(-1, 3)[few] = np.nan
     return _Combined(median, combined, few)

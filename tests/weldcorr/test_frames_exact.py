@@ -109,3 +109,17 @@ def test_medians_at_are_median_at_of_each_min_valid() -> None:
     for got, min_valid in zip(both, (3, 1), strict=True):
         assert _same(got, fr.median_at(frames, pixels, min_valid))
     assert np.isnan(both[0]).sum() > np.isnan(both[1]).sum()  # the two differ
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("n_frames", [1, 2, 5])
+def test_combined_with_its_returns_is_combine_frames_and_returns_per_pixel(dtype, n_frames):
+    frames = [f.reshape(60, 80, 3).astype(dtype) for f in _frames(n_frames, 4800, seed=6)]
+    if dtype == np.float64:
+        frames[0][0, 30] = (1e-50, 0.0, 0.0)  # a return in float64, the all-zero point in float32
+    combined, returns = fr.combine_frames_counted(frames, 3)
+    assert _same(combined, fr.combine_frames(frames, 3))
+    assert np.array_equal(returns, fr.returns_per_pixel(frames))
+    unorganized = [f.reshape(-1, 3) for f in frames]
+    combined, returns = fr.combine_frames_counted(unorganized, 2, 0.01)
+    assert returns is None and _same(combined, fr.combine_frames(unorganized, 2, 0.01))
