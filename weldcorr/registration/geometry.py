@@ -8,6 +8,9 @@ import numpy as np
 
 from weldcorr.filters.voxel import voxel_means
 
+_EYE3 = np.eye(3)  # read only: every rotation adds onto it
+_EYE3.setflags(write=False)
+
 
 def skew(v: np.ndarray) -> np.ndarray:
     """Cross-product matrices: (..., 3) -> (..., 3, 3) with skew(a) @ b = a x b."""
@@ -49,9 +52,9 @@ def rotation_from_vector(omega: np.ndarray) -> np.ndarray:
     """Rodrigues: rotation vector (radians) -> 3x3 rotation matrix."""
     theta = vector_norm(omega)
     if theta < 1e-12:
-        return np.eye(3) + skew(omega)
+        return _EYE3 + skew(omega)
     k = skew(omega / theta)
-    return np.eye(3) + np.sin(theta) * k + (1.0 - np.cos(theta)) * (k @ k)
+    return _EYE3 + np.sin(theta) * k + (1.0 - np.cos(theta)) * (k @ k)
 
 
 def rotation_onto_z(up) -> np.ndarray:

@@ -38,6 +38,12 @@ log = logging.getLogger(__name__)
 #: Grid cell (metres) of the order the model points are queried in.
 SORT_CELL_M = 0.01
 
+# constants of every solver step, formed once (read only)
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)
+_DIAG_FLOOR = 1e-12 * np.eye(6)  # keeps the LM damping's diagonal positive
+_DIAG_FLOOR.setflags(write=False)
+
 
 @dataclass(frozen=True)
 class LocalFit:
@@ -85,10 +91,10 @@ def _normal_equations(p, n, q, r_pl, e, kind, c, w_p2p, w=None, wp=None):
         # column sums by einsum: the rows added in order, as ``.sum(axis=0)`` does, faster
         pw = p * wp[:, None]
         sum_s = skew(np.einsum("ij->j", pw))
-        H[:3, :3] += np.eye(3) * float(np.einsum("ij,ij->", pw, p)) - pw.T @ p
+        H[:3, :3] += _EYE3 * float(np.einsum("ij,ij->", pw, p)) - pw.T @ p
         H[:3, 3:] += sum_s
         H[3:, :3] -= sum_s
-        H[3:, 3:] += wp.sum() * np.eye(3)
+        H[3:, 3:] += wp.sum() * _EYE3
         g[:3] += np.einsum("ij->j", cross_rows(pw, e))
         g[3:] += np.einsum("ij->j", wp[:, None] * e)
     return H, g, int(np.count_nonzero(w))
@@ -141,7 +147,7 @@ def _run_level(model, tree: NearestIndex, T, level: LevelConfig, cfg: LocalConfi
         H, g, used = _normal_equations(p, n, q, r_pl, e, kind, c, w_p2p, w, wp)
         if used < 6:
             return T, it, False
-        diag = np.diag(np.diag(H)) + 1e-12 * np.eye(6)
+        diag = np.diag(np.diag(H)) + _DIAG_FLOOR
         for _ in range(10):
             try:
                 delta = -np.linalg.solve(H + lam * diag, g)

@@ -200,3 +200,17 @@ def test_rows_of_a_transform_are_the_transform_of_the_rows():
         sel = np.flatnonzero(rng.random(n) < rng.random())
         assert _same(transform(T, P).take(sel, axis=0), transform(T, P.take(sel, axis=0)))
         assert _same((P @ T[:3, :3].T).take(sel, axis=0), P.take(sel, axis=0) @ T[:3, :3].T)
+
+
+def test_rotation_from_vector_is_the_rodrigues_formula_as_written():
+    from weldcorr.registration.geometry import rotation_from_vector
+
+    rng = np.random.default_rng(10)
+    for omega in list(rng.normal(0.0, 0.5, (500, 3))) + [np.zeros(3), np.full(3, 1e-14)]:
+        theta = float(np.linalg.norm(omega))
+        if theta < 1e-12:
+            ref = np.eye(3) + skew(omega)
+        else:
+            k = skew(omega / theta)
+            ref = np.eye(3) + np.sin(theta) * k + (1.0 - np.cos(theta)) * (k @ k)
+        assert _same(rotation_from_vector(omega), ref)
