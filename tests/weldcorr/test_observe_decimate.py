@@ -63,11 +63,14 @@ def test_the_config_follows_the_grid() -> None:
     frame = _plane_frame(K)
     cam = {"width": K.width, "height": K.height, "fx": K.fx, "fy": K.fy, "cx": K.cx,
            "cy": K.cy}
-    fitted = PipelineConfig.model_validate({"sensor": {"correlation_px": 3.0}})
+    fitted = PipelineConfig.model_validate({"sensor": {"correlation_px": 3.0},
+                                            "filters": {"budget": {"correlation_factor": 0}}})
     configured = PipelineConfig.model_validate(
         {"model": {"camera": {**cam, "from_frames": False}}})
     assert pixel_grid([frame], None, None, _cfg(0)) is None
     assert pixel_grid([frame[:600, :700]], None, None, fitted) is None  # within the budget
+    correlated = PipelineConfig.model_validate({"sensor": {"correlation_px": 3.0}})
+    assert pixel_grid([frame[:600, :700]], None, None, correlated)[0].step == 3  # the default
     grid, cfg = pixel_grid([frame, frame], None, None, fitted)
     assert grid == PixelGrid(3, 1200, 1944)
     c = cfg.model.camera  # the fit to the image, on a step of INTRINSICS_STEP_PX, scaled

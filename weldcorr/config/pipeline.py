@@ -183,11 +183,12 @@ class BudgetConfig(BaseModel):
         "is dropped",
     )
     correlation_factor: float = Field(
-        default=0.0, ge=0.0, le=4.0, description="the grid step is also at least "
+        default=1.25, ge=0.0, le=4.0, description="the grid step is also at least "
         "floor(this x [sensor] correlation_px), the prior correlation length (image pixels, "
-        "written by weldcorr camera-check): pixels inside one correlated patch add little "
-        "information; a correlation length at or below [sensor] independent_px (time of "
-        "flight) and 0 leave the step to the pixel count alone",
+        "written by weldcorr camera-check; D415 / D435 about 3 px: every 3rd row and "
+        "column): pixels inside one correlated patch add little information; no prior, a "
+        "correlation length at or below [sensor] independent_px (time of flight) and 0 leave "
+        "the step to the pixel count alone",
     )
 
 

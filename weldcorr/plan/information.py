@@ -91,7 +91,7 @@ def pixel_grid_at(vertices_m: np.ndarray, T_base_camera: np.ndarray, K, filters,
     the pipeline's per-pixel stages run on for a part whose nominal vertices are
     ``vertices_m``, seen with intrinsics ``K`` from ``T_base_camera``, under ``filters`` (its
     region of interest, image crop, ``budget.pixels`` and ``budget.correlation_factor``, with
-    ``sensor``'s correlation length as the pipeline's prior; None: no correlation):
+    ``sensor``'s correlation length as the pipeline's ``[sensor]`` prior; None: no prior):
     ``observe_budget.grid_for``, as ``observe`` decides it for a capture; None: every pixel."""
     from weldcorr.config.pipeline import PipelineConfig
     from weldcorr.filters.roi import roi_bounds
@@ -199,7 +199,9 @@ def pixel_information(mesh: trimesh.Trimesh, C: np.ndarray, T_base_camera: np.nd
     V = V0 @ C[:3, :3].T + C[:3, 3]
     centre = V.mean(axis=0)
     in_view = part_in_view(V, T, K)
-    grid = pixel_grid_at(V0, T, K, limits.filters, sensor)
+    # the pipeline's prior is a measured model (camera-check's): a preset's figures are none
+    grid = pixel_grid_at(V0, T, K, limits.filters,
+                         sensor if sensor.source == "measured" else None)
     k = 1 if grid is None else grid.step
     if grid is not None:  # the grid's pixels: a camera of their own, the correlation in them
         K = grid.intrinsics(K)

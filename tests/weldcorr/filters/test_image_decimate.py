@@ -8,6 +8,7 @@ import pytest
 
 from cad.camera import Intrinsics
 from weldcorr import frames as fr
+from weldcorr.config.pipeline import BudgetConfig
 from weldcorr.filters.image_decimate import PixelGrid, correlation_step, decimation_step
 
 
@@ -86,5 +87,9 @@ def test_the_correlation_step_is_one_pixel_per_correlated_patch() -> None:
     assert correlation_step(1.0, 4.0, independent_px=1.0) == 1
     assert correlation_step(1.2, 4.0, independent_px=1.5) == 1
     assert correlation_step(1.2, 4.0, independent_px=1.0) == 4
+    # the default: every 3rd row and column on the stereo cameras, structured light (1.36 px
+    # on the plate) and time of flight untouched
+    factor = BudgetConfig().correlation_factor
+    assert [correlation_step(c, factor) for c in (3.04, 2.88, 1.36, 0.40)] == [3, 3, 1, 1]
     assert correlation_step(float("nan"), 1.0) == 1
     assert correlation_step(float("inf"), 1.0) == 1

@@ -115,8 +115,8 @@ def test_plan_decides_the_grid_the_pipeline_decides_for_a_capture(tmp_path, dist
 def test_plan_takes_the_correlation_step_the_pipeline_takes(tmp_path):
     """``[filters.budget] correlation_factor``: a rendered D435 capture (848 x 480, within
     the pixel budget) is observed on every 2nd row and column with a camera-check prior of
-    2.88 px, and plan, given that measured correlation, casts the same grid; with the preset's
-    own (3 px: twice its Gaussian kernel) every 3rd; time of flight every pixel."""
+    2.88 px, and plan, given that measured correlation, casts the same grid; from the preset
+    alone (a cell without a measured prior) and on time of flight, every pixel."""
     T = default_camera_pose((0.8, 0.0, 0.05), 1.1, 35.0, 200.0)
     scene = load_scene(write_scene(tmp_path / "s", part="tframe", n_frames=1, seed=3,
                                    camera="d435", T_base_camera=T))
@@ -134,15 +134,20 @@ def test_plan_takes_the_correlation_step_the_pipeline_takes(tmp_path):
     assert decided is not None and planned is not None
     assert planned == decided[0] and planned.step == 2
     # without the knob, or without a sensor model: every pixel, as before
+    off = FiltersConfig(budget=BudgetConfig(correlation_factor=0.0))
+    assert pixel_grid_at(part.vertices, scene.T_base_camera, preset.intrinsics, off,
+                         measured) is None
     assert pixel_grid_at(part.vertices, scene.T_base_camera, preset.intrinsics,
-                         FiltersConfig(), measured) is None
+                         FiltersConfig(), measured).step == 3  # the default factor, 1.25
     assert pixel_grid_at(part.vertices, scene.T_base_camera, preset.intrinsics,
                          cfg.filters) is None
     limits = Limits(filters=cfg.filters)
     mesh = load_part("tframe").mesh
+    assert pixel_information(mesh, np.eye(4), scene.T_base_camera, preset, measured, 1,
+                             limits).grid_step == 2
     own = pixel_information(mesh, np.eye(4), scene.T_base_camera, preset,
                             preset_sensor(preset), 1, limits)
-    assert own.grid_step == 3
+    assert own.grid_step == 1
     tof = camera_preset("kinect_v2")
     assert pixel_information(mesh, np.eye(4), scene.T_base_camera, tof, preset_sensor(tof),
                              1, limits).grid_step == 1
