@@ -2,14 +2,15 @@
 
 A cycle of the cell (``weldcorr.service.cycle``) whose correction is refused only as uncertain
 (``AlignmentResult.uncertain_only``: the uncertainty gate the only one failed, its figures
-finite) takes ``[retry] frames`` more frames of the same scene and aligns all of them together
-under the ``[retry]`` uncertainty limits (``weldcorr.assembly.retry_pipeline``, every other
-setting as the first alignment's), up to ``[retry] rounds`` times while the result is still
-refused only as uncertain; the last alignment is the cycle's result. ``bench.camera_bench``
-does the same with ``RetryConfig``'s defaults. The more frames come from the scene's seed after
-the first ones (``cad.scene.write_scene(..., more_frames=...)``: the first frames bit for bit,
-the stereo and structured-light pattern the same, new per-frame noise), as the camera would
-give them; ``MoreFrames`` checks that the first frames are unchanged.
+finite) and, with ``[retry] when = "more_frames_help"``, advised more frames, takes ``[retry]
+frames`` more frames of the same scene and aligns all of them together under the ``[retry]``
+uncertainty limits (``weldcorr.assembly.retry_pipeline``, every other setting as the first
+alignment's), up to ``[retry] rounds`` times while ``should_retry`` the result; the last
+alignment is the cycle's result. ``bench.camera_bench`` does the same with ``RetryConfig``'s
+defaults. The more frames come from the scene's seed after the first ones
+(``cad.scene.write_scene(..., more_frames=...)``: the first frames bit for bit, the stereo and
+structured-light pattern the same, new per-frame noise), as the camera would give them;
+``MoreFrames`` checks that the first frames are unchanged.
 
 A row keeps the first alignment's figures at its top level (plan's prediction, made for the
 preset's frames, is compared with them) and the cycle's in ``final``: the last alignment's
@@ -37,6 +38,7 @@ from bench.pose_bench import (
 )
 from weldcorr.assembly import retry_pipeline
 from weldcorr.config.cell import RetryConfig
+from weldcorr.reasons import retry_helps
 
 #: The cell's defaults (``[retry]`` of a cell configuration that does not set it).
 RETRY = RetryConfig()
@@ -72,9 +74,12 @@ def score(res: Any, V_mm: np.ndarray, C_true: np.ndarray, truth_present: bool) -
             "total_cached_ms": total - float(res.timings_ms.get("model", 0.0))}
 
 
-def should_retry(res: Any) -> bool:
-    """What the cycle retries (``CellCycle.retry_frames``): refused, only as uncertain."""
-    return not res.accepted and bool(res.uncertain_only)
+def should_retry(res: Any, retry: RetryConfig = RETRY) -> bool:
+    """What the cycle retries (``CellCycle.retry_frames``): refused, only as uncertain, and
+    retried by ``retry.when`` (``weldcorr.reasons.retry_helps``: with ``more_frames_help`` only
+    where the advice is more frames)."""
+    return (not res.accepted and bool(res.uncertain_only)
+            and retry_helps(res.reasons, retry.when))
 
 
 class MoreFrames:
@@ -115,7 +120,7 @@ def run_retry(first_res: Any, frames: Sequence[np.ndarray], more: MoreFrames,
               align: Callable[[list[np.ndarray], Any], Any], cfg: Any,
               retry: RetryConfig = RETRY) -> list[tuple[int, Any]]:
     """The cycle's rounds after ``first_res`` (the alignment of ``frames`` under ``cfg``):
-    while the last result is refused only as uncertain, ``retry.frames`` more frames, all
+    while ``should_retry`` the last result, ``retry.frames`` more frames, all
     aligned together by ``align(frames, config)`` under ``retry_pipeline(cfg, retry)``; at
     most ``retry.rounds`` rounds. Returns (frames used, result) per round, none when the first
     result is accepted or refused for another reason."""
@@ -126,7 +131,7 @@ def run_retry(first_res: Any, frames: Sequence[np.ndarray], more: MoreFrames,
     last = first_res
     rounds: list[tuple[int, Any]] = []
     for _ in range(retry.rounds):
-        if not should_retry(last):
+        if not should_retry(last, retry):
             break
         seen += more.take(retry.frames)
         last = align(seen, cfg_retry)

@@ -36,6 +36,7 @@ import numpy as np
 
 from bench.uncertainty_sweep import LOCAL_SETS, WIDE_SETS, WIDE_SHARE, in_target, load_rows
 from weldcorr.config.cell import RetryConfig
+from weldcorr.reasons import RETRY_WHEN, retry_helps
 from weldcorr.reasons import uncertain_only as only_uncertain
 
 _RETRY = RetryConfig()
@@ -103,15 +104,23 @@ def chain_runs(paths: list[Path]) -> list[list[dict]]:
     return [[r[name] for r in rows] for name in sorted(rows[0])]
 
 
-def replay(chains: list[list[dict]], deg: float, mm: float) -> list[dict]:
+def wants_retry(scene: dict, when: str) -> bool:
+    """Whether the cell retries this scene's result (``weldcorr.reasons.retry_helps``)."""
+    return not scene["accepted"] and retry_helps(scene["reasons"], when)
+
+
+def replay(chains: list[list[dict]], deg: float, mm: float,
+           when: str = _RETRY.when) -> list[dict]:
     """Per scene (its rows in the runs' order): ``first`` (in target / outside / refused with
     the first frames alone), ``retried`` (rounds of more frames taken) and ``policy`` (the
-    outcome with the retry)."""
+    outcome with the retry), retrying as ``[retry] when`` does. A later run's result accepted
+    under the default limits but over ``deg`` / ``mm`` has no advice of its own: it is retried
+    again where the last refusal was."""
     out = []
     for chain in chains:
         a = chain[0]
         first = ("in" if in_target(a) else "outside") if a["accepted"] else "refused"
-        policy, rounds, again = first, 0, uncertain_only(a)
+        policy, rounds, again = first, 0, wants_retry(a, when)
         for b in chain[1:]:
             if not again:
                 break
@@ -119,7 +128,7 @@ def replay(chains: list[list[dict]], deg: float, mm: float) -> list[dict]:
             ok = b["accepted"] and b["sigma_deg"] <= deg and b["sigma_mm"] <= mm
             policy = ("in" if in_target(b) else "outside") if ok else "refused"
             # over the tighter limits only, the cell would have refused it as uncertain too
-            again = not ok and (uncertain_only(b) or b["accepted"])
+            again = not ok and (wants_retry(b, when) or b["accepted"])
         out.append({"name": a["name"], "set": a["set"], "first": first, "retried": rounds,
                     "policy": policy})
     return out
@@ -154,6 +163,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="rotation limit of the retry (deg, 1 sigma)")
     ap.add_argument("--mm", type=float, default=_RETRY.max_uncertainty_mm,
                     help="vertex RMS limit of the retry (mm, 1 sigma)")
+    ap.add_argument("--when", choices=RETRY_WHEN, default=_RETRY.when,
+                    help="[retry] when: more_frames_help (only where the uncertain refusal's "
+                    "advice includes more_frames) or uncertain (every refusal only as "
+                    "uncertain)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     if not (args.deg > 0 and args.mm > 0):
@@ -164,13 +177,14 @@ def main(argv: list[str] | None = None) -> int:
         if len(parts) < 2 or not all(parts):
             raise SystemExit(f"{text!r}: expected FIRST/pose_bench.json:MORE/pose_bench.json")
         chains += chain_runs([Path(p) for p in parts])
-    rows = replay(chains, args.deg, args.mm)
+    rows = replay(chains, args.deg, args.mm, args.when)
     summary = summarize(rows)
     if args.json:
-        print(json.dumps({"deg": args.deg, "mm": args.mm, "summary": summary, "scenes": rows},
-                         indent=1))
+        print(json.dumps({"deg": args.deg, "mm": args.mm, "when": args.when,
+                          "summary": summary, "scenes": rows}, indent=1))
         return 0
-    print(f"retry limits {args.deg:g} deg / {args.mm:g} mm; {len(rows)} scenes")
+    print(f"retry limits {args.deg:g} deg / {args.mm:g} mm, when {args.when}; {len(rows)} "
+          "scenes")
     for group in ("local", "wide"):
         s = summary[group]
         for key, label in (("first", "first frames"), ("policy", "with the retry")):

@@ -139,3 +139,28 @@ def uncertain_only(reasons: Iterable[Reason | Mapping]) -> bool:
     precisely than the limits, and by nothing else (more frames of the same scene may pass)."""
     found = codes(reasons)
     return bool(found) and all(c is ReasonCode.UNCERTAIN for c in found)
+
+
+#: When the cell's retry takes more frames (``[retry] when``): ``more_frames_help`` where the
+#: uncertain refusal's advice includes ``more_frames``; ``uncertain`` on every refusal that is
+#: only uncertain.
+RETRY_WHEN = ("more_frames_help", "uncertain")
+
+
+def _advice(reason: Reason | Mapping) -> tuple[Advice, ...]:
+    if isinstance(reason, Reason):
+        return reason.advice
+    return tuple(Advice(a) for a in reason.get("advice") or ())
+
+
+def retry_helps(reasons: Iterable[Reason | Mapping], when: str) -> bool:
+    """Whether the cell's retry takes more frames after a refusal with these ``reasons``
+    (``Reason`` objects or their JSON form): refused only as uncertain and, with ``when`` =
+    ``more_frames_help``, advised more frames (a reason stored without advice is not).
+    ``ValueError`` for a ``when`` not in ``RETRY_WHEN``."""
+    if when not in RETRY_WHEN:
+        raise ValueError(f"unknown retry policy {when!r}; use one of {', '.join(RETRY_WHEN)}")
+    found = list(reasons)
+    if not uncertain_only(found):
+        return False
+    return when == "uncertain" or any(Advice.MORE_FRAMES in _advice(r) for r in found)

@@ -4,15 +4,18 @@ renderer, real pipeline, one small Kinect v2 scene)."""
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
 import bench.pose_bench as pose_bench
 from bench.camera_bench import TARGET_M, run_scene, summarize
-from bench.camera_retry import final_view
+from bench.camera_retry import final_view, should_retry
 from cad.camera import default_camera_pose
 from cad.scene import displacement, load_scene, write_scene
 from weldcorr.config.cell import RetryConfig
+from weldcorr.reasons import Advice, Reason, ReasonCode
 
 #: one more frame a round, two rounds: a retried Kinect v2 scene ends with 5 + 1 + 1 frames
 RETRY = RetryConfig(frames=1, rounds=2)
@@ -54,6 +57,8 @@ def test_only_a_refusal_as_uncertain_alone_is_retried(tmp_path, monkeypatch):
     row = run_scene(_spec(), tmp_path / "tight", RETRY)
     assert not row["accepted"] and row["uncertain_only"]
     assert [r["code"] for r in row["reasons"]] == ["uncertain"]
+    assert RETRY.when == "more_frames_help"  # the default: retried as its advice is more frames
+    assert "more_frames" in row["reasons"][0]["advice"]
     final = row["final"]
     assert [r["frames"] for r in final["rounds"]] == [6, 7]
     assert all(not r["accepted"] and r["uncertain_only"] for r in final["rounds"])
@@ -90,3 +95,16 @@ def test_only_a_refusal_as_uncertain_alone_is_retried(tmp_path, monkeypatch):
     assert len(load_scene(tmp_path / "default" / "retry").frames) == 5
     # without the retry (--no-retry) a row has the first alignment alone
     assert "final" not in run_scene(_spec(), tmp_path / "off", None)
+
+
+def test_should_retry_follows_the_retry_policy():
+    """The bench retries what the cell's [retry] when retries (weldcorr.reasons.retry_helps)."""
+    def result(accepted, *advice):  # the three fields of an AlignmentResult should_retry reads
+        reasons = [] if accepted else [Reason(ReasonCode.UNCERTAIN, "uncertain", advice=advice)]
+        return SimpleNamespace(accepted=accepted, uncertain_only=not accepted, reasons=reasons)
+
+    nearer, frames = result(False, Advice.NEARER_CAMERA), result(False, Advice.MORE_FRAMES)
+    today = RetryConfig(when="uncertain")
+    assert should_retry(frames) and not should_retry(nearer)  # the default: more_frames_help
+    assert should_retry(frames, today) and should_retry(nearer, today)
+    assert not should_retry(result(True), today) and not should_retry(result(True))

@@ -12,7 +12,9 @@ from weldcorr.gates import UNCERTAIN_PREFIX
 
 ROOT = Path(__file__).resolve().parents[2]
 UNCERTAIN = {"code": "uncertain", "message": UNCERTAIN_PREFIX + "0.170 mm RMS over the part "
-             "(max 0.14 mm), one standard deviation", "figures": {}}
+             "(max 0.14 mm), one standard deviation", "figures": {}, "advice": ["more_frames"]}
+#: the same refusal where more frames would not help (a triangulating camera's static noise)
+NEARER = {**UNCERTAIN, "advice": ["nearer_camera", "other_angle"]}
 FITNESS = {"code": "fitness", "message": "fitness 0.4 < min 0.7", "figures": {}}
 
 
@@ -134,3 +136,31 @@ def test_runs_that_are_not_the_same_captures_are_refused(tmp_path):
     assert out.returncode != 0 and "frames differ" in out.stderr
     out = _run("no-colon-here.json")
     assert "expected FIRST" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_the_policy_skips_a_retry_whose_advice_is_not_more_frames(tmp_path):
+    first = [
+        _scene("b", False, 0.10, 0.17),                     # more frames advised: retried
+        _scene("n", False, 0.10, 0.17, reasons=[NEARER]),   # nearer camera advised
+        _scene("s", False, 0.10, 0.17),                     # still uncertain at 10, nearer then
+    ]
+    more = [
+        _scene("b", True, 0.08, 0.12),
+        _scene("n", True, 0.08, 0.12),
+        _scene("s", False, 0.10, 0.16, reasons=[NEARER]),
+    ]
+    third = [_scene(n, True, 0.08, 0.10) for n in "bns"]
+    paths = [_write(tmp_path / f"g{n}", 3, n, rows)
+             for n, rows in ((5, first), (10, more), (15, third))]
+    chain = ":".join(map(str, paths))
+    res = json.loads(_run(chain, "--json").stdout)  # the default: more_frames_help
+    assert res["when"] == "more_frames_help"
+    by = {r["name"]: r for r in res["scenes"]}
+    assert [by[n]["retried"] for n in "bns"] == [1, 0, 1]
+    assert [by[n]["policy"] for n in "bns"] == ["in", "refused", "refused"]
+    res = json.loads(_run(chain, "--when", "uncertain", "--json").stdout)
+    by = {r["name"]: r for r in res["scenes"]}
+    assert [by[n]["retried"] for n in "bns"] == [1, 1, 2]
+    assert [by[n]["policy"] for n in "bns"] == ["in", "in", "in"]
+    out = _run(chain, "--when", "always")
+    assert out.returncode != 0 and "Traceback" not in out.stderr

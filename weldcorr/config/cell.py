@@ -67,9 +67,14 @@ class RetryConfig(_Section):
     with the first ones, under these tighter limits of the uncertainty gate (every other gate
     as configured); up to ``rounds`` times while the result is still refused only as
     uncertain. The limits are those measured for 5 + 5 (+ 5) frames of the default camera
-    (docs/registration.md, "More frames when uncertain (the cell's retry)"); 0 frames: never."""
+    (docs/registration.md, "More frames when uncertain (the cell's retry)"); 0 frames: never.
+    ``when``: ``more_frames_help`` retries only where the refusal's advice includes
+    ``more_frames`` (``weldcorr.reasons.retry_helps``), ``uncertain`` on every such refusal."""
 
     frames: int = Field(default=5, ge=0, le=50, description="frames added (0: no retry)")
+    when: Literal["more_frames_help", "uncertain"] = Field(
+        default="more_frames_help", description="retry only where the advice is more frames, "
+        "or on every refusal only as uncertain")
     rounds: int = Field(default=2, ge=1, le=5, description="rounds of more frames at most, "
                         "each while the last alignment is still refused only as uncertain")
     max_uncertainty_deg: float = Field(default=0.035, gt=0.0, le=10.0)

@@ -14,7 +14,7 @@ import logging
 from typing import TYPE_CHECKING, Any
 
 from weldcorr.errors import InputError
-from weldcorr.reasons import messages
+from weldcorr.reasons import messages, retry_helps
 from weldcorr.service.auth import Principal
 from weldcorr.service.frames_codec import frames_match
 from weldcorr.service.retention import Hold
@@ -76,11 +76,19 @@ class CellCycle:
 
     def retry_frames(self, aid: int) -> int:
         """How many frames to add to alignment ``aid``'s capture: ``retry.frames`` when its
-        only failed gate was the uncertainty limit and the camera can take more of the same
-        scene, else 0."""
+        only failed gate was the uncertainty limit, ``retry.when`` retries it
+        (``weldcorr.reasons.retry_helps``: with ``more_frames_help`` only where its advice is
+        more frames) and the camera can take more of the same scene, else 0."""
         rt = self.rt
         result = rt.result(aid)
         if result is None or result.accepted or not result.uncertain_only:
+            return 0
+        when = rt.cfg.retry.when
+        if not retry_helps(result.reasons, when):
+            advice = sorted({a.value for r in result.reasons for a in r.advice})
+            log.info("cycle: no retry of alignment %d: refused only as uncertain, but its "
+                     "advice is %s, not more frames ([retry] when = %s)", aid,
+                     ", ".join(advice) or "none", when)
             return 0
         if not callable(getattr(rt.source, "more", None)):
             log.info("cycle: no retry with more frames (camera source %s has no more())",

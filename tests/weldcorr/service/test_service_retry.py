@@ -248,3 +248,43 @@ def test_the_retry_reports_the_frames_the_camera_gave(tmp_path, fake_controller)
         body = live.http.post("/cycle", json={"frames": 3}, headers=AUTH_OP).json()
         assert body["retry"]["frames_added"] == 1 and body["capture"]["n_frames"] == 4
         assert body["note"].startswith("1 more frames after alignment")
+
+
+def _static_noise_cell(tmp_path, port, when):
+    """A files folder of 4 frames whose noise is the same in every frame (one rendered frame
+    plus 0.1 mm of noise of each frame's own, a new frame as stored): more frames would
+    average almost nothing, so the refusal as uncertain advises no more frames. 3 frames per
+    capture, 3 more asked."""
+    from cad.scene import displacement, write_scene
+
+    scene = write_scene(tmp_path / "scene", part="bracket",
+                        C=displacement(0.01, 0.0, 0.0, 0.05), n_frames=1, seed=4)
+    frame = np.load(scene / "frame_000.npy")
+    rng = np.random.default_rng(0)
+    for i in range(4):
+        np.save(scene / f"frame_{i:03d}.npy",
+                (frame + rng.normal(0.0, 1e-4, frame.shape)).astype(frame.dtype))
+    return make_config(tmp_path / f"d_{when}", port,
+                       gates={**TEST_GATES, "max_uncertainty_mm": 0.001},
+                       retry={"frames": 3, "when": when},
+                       camera={"source": "files", "folder": str(scene)})
+
+
+def test_no_retry_where_the_advice_is_not_more_frames(tmp_path, fake_controller, caplog):
+    cfg = _static_noise_cell(tmp_path, fake_controller.port, "more_frames_help")
+    with caplog.at_level("INFO", logger="weldcorr.service.cycle"), live_service(cfg) as live:
+        body = live.http.post("/cycle", json={"frames": 3, "send": True},
+                              headers=AUTH_OP).json()
+        reason = body["alignment"]["result"]["reasons"][0]
+        assert reason["code"] == "uncertain" and "more_frames" not in reason["advice"]
+        assert reason["advice"], reason
+        assert body["retry"] is None and body["capture"]["n_frames"] == 3 and not body["sent"]
+        assert live.http.get("/history", headers=AUTH_VIEW).json()["count"] == 1
+    assert "not more frames ([retry] when = more_frames_help)" in caplog.text
+    # today's policy, every refusal only as uncertain: the same capture is retried
+    cfg = _static_noise_cell(tmp_path, fake_controller.port, "uncertain")
+    with live_service(cfg) as live:
+        body = live.http.post("/cycle", json={"frames": 3}, headers=AUTH_OP).json()
+        assert body["retry"] is not None and body["retry"]["frames_added"] == 1, body["note"]
+        assert "more_frames" not in body["retry"]["reasons"][0]["advice"]
+    assert len(fake_controller.write_log) == 0
