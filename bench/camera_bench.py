@@ -248,6 +248,11 @@ def main(argv: list[str] | None = None) -> int:
                          "(as bench.pose_bench --registration)")
     args = ap.parse_args(argv)
     REGISTRATION_OVERRIDES.update(json_overrides(ap, "--registration", args.registration))
+    try:  # a key or value the registration section refuses: one line now, not mid-run
+        pipeline_config("local")
+    except ValueError as exc:  # pydantic's ValidationError
+        REGISTRATION_OVERRIDES.clear()
+        ap.error(f"--registration: {' '.join(str(exc).split())}")
     presets = [p for p in args.presets.split(",") if p]
     parts = [p for p in args.parts.split(",") if p]
     for p in presets:
