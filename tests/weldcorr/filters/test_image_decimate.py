@@ -87,9 +87,11 @@ def test_the_correlation_step_is_one_pixel_per_correlated_patch() -> None:
     assert correlation_step(1.0, 4.0, independent_px=1.0) == 1
     assert correlation_step(1.2, 4.0, independent_px=1.5) == 1
     assert correlation_step(1.2, 4.0, independent_px=1.0) == 4
-    # the default: every 3rd row and column on the stereo cameras, structured light (1.36 px
-    # on the plate) and time of flight untouched
+    # the default: the D415 every 3rd row and column over camera-check's spread of lengths
+    # (plates at 0.5-0.9 m), the D435 every 2nd, structured light (1.36 px on the plate) and
+    # time of flight untouched
     factor = BudgetConfig().correlation_factor
-    assert [correlation_step(c, factor) for c in (3.04, 2.88, 1.36, 0.40)] == [3, 3, 1, 1]
+    assert [correlation_step(c, factor) for c in (3.08, 3.64, 3.80)] == [3, 3, 3]
+    assert [correlation_step(c, factor) for c in (2.88, 1.36, 0.40)] == [2, 1, 1]
     assert correlation_step(float("nan"), 1.0) == 1
     assert correlation_step(float("inf"), 1.0) == 1

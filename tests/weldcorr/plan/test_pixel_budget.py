@@ -138,7 +138,7 @@ def test_plan_takes_the_correlation_step_the_pipeline_takes(tmp_path):
     assert pixel_grid_at(part.vertices, scene.T_base_camera, preset.intrinsics, off,
                          measured) is None
     assert pixel_grid_at(part.vertices, scene.T_base_camera, preset.intrinsics,
-                         FiltersConfig(), measured).step == 3  # the default factor, 1.25
+                         FiltersConfig(), measured).step == 2  # the default factor, 1.0
     assert pixel_grid_at(part.vertices, scene.T_base_camera, preset.intrinsics,
                          cfg.filters) is None
     limits = Limits(filters=cfg.filters)
