@@ -186,9 +186,9 @@ class BudgetConfig(BaseModel):
         default=1.0, ge=0.0, le=4.0, description="the grid step is also at least "
         "floor(this x [sensor] correlation_px), the prior correlation length (image pixels, "
         "written by weldcorr camera-check; D415 3.1-3.8 px: every 3rd row and column, D435 "
-        "2.9 px: every 2nd): pixels inside one correlated patch add little information; no prior, a "
-        "correlation length at or below [sensor] independent_px (time of flight) and 0 leave "
-        "the step to the pixel count alone",
+        "2.9 px: every 2nd): pixels inside one correlated patch add little information; no "
+        "prior, a correlation length at or below [sensor] independent_px (time of flight) and "
+        "0 leave the step to the pixel count alone",
     )
 
 
