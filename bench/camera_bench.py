@@ -16,8 +16,10 @@ predicted covariance (mean squared Mahalanobis distance of the true error / 6, 1
 prediction is right; over the results with a finite covariance).
 
 The cell's retry is counted (``bench.camera_retry``; ``--no-retry`` to leave it out): a scene
-refused only as uncertain gets ``[retry] frames`` more frames of the same scene, aligned together
-under the ``[retry]`` limits, up to ``[retry] rounds`` times, with ``RetryConfig``'s defaults.
+refused only as uncertain, where ``[retry] when`` says more frames would help (by default: the
+refusal's advice includes them), gets ``[retry] frames`` more frames of the same scene, aligned
+together under the ``[retry]`` limits, up to ``[retry] rounds`` times, with ``RetryConfig``'s
+defaults.
 The figures above are of each scene as the cycle ends it, those of the first alignment beside
 them (``bench.camera_summary``).
 
