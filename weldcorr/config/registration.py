@@ -271,6 +271,12 @@ class RaysConfig(BaseModel):
         description="the ray refinement leaves directions with less normalized information "
         "(and predicts no uncertainty for them)",
     )
+    min_held_pairs: float = Field(
+        default=0.0, ge=0.0,
+        description="a direction also needs this many pairs' worth of information (normalized "
+        "eigenvalue times the pairs with weight) to be held by the ray refinement and its "
+        "uncertainty: an absolute floor beside the relative min_information (0: off)",
+    )
     max_incidence_deg: float = Field(
         default=88.0, gt=0.0, le=90.0, description="rays meeting the surface more obliquely are "
         "left out (their weight is near zero anyway)",

@@ -313,7 +313,8 @@ def information_along_rays(surface: MeshSurface, points: RayPoints | np.ndarray,
     points averaging more than ``cfg.floor_from_frames`` frames count with the variance
     that does not average away (``cfg.frame_floor``): the fit is not changed, only what it
     says of itself. A direction held
-    with less than ``cfg.min_information`` gets none: the ray refinement leaves it
+    with less than ``cfg.min_information``, or by fewer than ``cfg.min_held_pairs`` pairs'
+    worth, gets none: the ray refinement leaves it
     where the earlier steps put it, so these points say nothing of its error (the matrix is
     then singular, and the uncertainty infinite). None with too few pairs."""
     points, solver = _ray_points(points), solver or SolverConfig()
@@ -325,7 +326,8 @@ def information_along_rays(surface: MeshSurface, points: RayPoints | np.ndarray,
     if eq is None or np.count_nonzero(eq[3]) < 6:
         return None
     H, _, h, w, M = eq
-    proj = held_projector(H, h, float(w.sum()), cfg.min_information)
+    proj = held_projector(H, h, float(w.sum()), cfg.min_information, cfg.min_held_pairs,
+                          float(np.count_nonzero(w)))
     if M is not None:  # the covariance H^-1 M H^-1 as an information matrix: H M^-1 H
         H = H @ np.linalg.solve(M, H)
         H = 0.5 * (H + H.T)
@@ -373,7 +375,8 @@ def refine_along_rays(
 
 
 def _without_weak_in_both(H: np.ndarray, g: np.ndarray, P: np.ndarray, weight: float,
-                          counted: tuple[np.ndarray, float] | None, min_information: float):
+                          counted: tuple[np.ndarray, float] | None, min_information: float,
+                          min_pairs: float = 0.0, n_pairs: float | None = None):
     """``surface.without_weak`` for the ray step: a direction gets no step only where it is weak
     both per unit weight (``H`` / ``weight``) and per pair (``counted``: J^T J of the pairs
     with weight, and their count).
@@ -385,14 +388,16 @@ def _without_weak_in_both(H: np.ndarray, g: np.ndarray, P: np.ndarray, weight: f
     them), their weight falls by its square and the direction stays where the ICP put it.
     Counted per pair, 279 of 16,526 pairs hold it there (a handful of points still does not):
     the step moves along it and the band's spread falls to the camera's. What the step reports
-    for the uncertainty (``information_along_rays``) is still judged per unit weight."""
+    for the uncertainty (``information_along_rays``) is still judged per unit weight.
+    Both tests also need ``min_pairs`` pairs' worth (``n_pairs``: the pairs with weight), as
+    the uncertainty does."""
     if counted is None:
-        return without_weak(H, g, P, weight, min_information)
+        return without_weak(H, g, P, weight, min_information, min_pairs, n_pairs)
     rg = max(radius_of_gyration(P), 1e-6)
     D = np.diag([1.0 / rg] * 3 + [1.0] * 3)
     D_inv = np.diag([rg] * 3 + [1.0] * 3)
-    either = sum(D_inv @ held_projector(M, P, n, min_information) @ D
-                 for M, n in ((H, weight), counted))
+    either = sum(D_inv @ held_projector(M, P, n, min_information, min_pairs, k) @ D
+                 for M, n, k in ((H, weight, n_pairs), (*counted, counted[1])))
     lam, U = np.linalg.eigh(0.5 * (either + either.T))
     held = U[:, lam > 1e-6]
     proj = D @ held @ held.T @ D_inv
@@ -422,7 +427,7 @@ def _iterate(rays: _Rays, T: np.ndarray, cfg: RaysConfig, solver: SolverConfig):
         # normalized by the total weight (not the count): with weights 1/sigma^2 the
         # eigenvalues are then mean squared normal components, as in the surface step
         H, g = _without_weak_in_both(H, g, h, float(w.sum()), rays.kernel_information,
-                                     cfg.min_information)
+                                     cfg.min_information, cfg.min_held_pairs, float(used))
         # Gauss-Newton on the pairs of this pose, re-paired at the next: a cost test across
         # poses would compare different pairings (rays that change faces at edges jump).
         delta = clamped_step(-np.linalg.solve(H + 1e-9 * np.trace(H) * np.eye(6), g))

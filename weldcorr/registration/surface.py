@@ -131,25 +131,33 @@ def clamped_step(delta: np.ndarray) -> np.ndarray:
     return delta * scale
 
 
-def held_projector(H, P, n_used, min_information) -> np.ndarray:
+def held_projector(H, P, n_used, min_information, min_pairs: float = 0.0,
+                   n_pairs: float | None = None) -> np.ndarray:
     """6x6 projector onto the directions of ``H`` (twist: rotation rad, translation m) held
     with at least ``min_information``: rotations scaled by the radius of gyration of the paired
     points ``P``, eigenvalues divided by ``n_used``, the number of pairs or, for weighted pairs,
-    the sum of their weights (as in ``quality.constraint_of_fit``). The identity when every
-    direction is held."""
+    the sum of their weights (as in ``quality.constraint_of_fit``). With ``min_pairs``, a
+    direction also needs that many pairs' worth: its normalized eigenvalue times ``n_pairs``
+    (the pairs with weight; default ``len(P)``), an absolute floor that a relative threshold
+    alone misses when a handful of biased pairs holds a direction among thousands. The
+    identity when every direction is held."""
     rg = max(radius_of_gyration(P), 1e-6)
     D = np.diag([1.0 / rg] * 3 + [1.0] * 3)
     w, U = np.linalg.eigh(D @ H @ D / max(n_used, 1))
-    strong = U[:, w >= min_information]
+    keep = w >= min_information
+    if min_pairs > 0:
+        keep &= w * (len(P) if n_pairs is None else n_pairs) >= min_pairs
+    strong = U[:, keep]
     return D @ strong @ strong.T @ np.linalg.inv(D)  # in the unscaled coordinates
 
 
-def without_weak(H, g, P, n_used, min_information):
+def without_weak(H, g, P, n_used, min_information, min_pairs: float = 0.0,
+                 n_pairs: float | None = None):
     """H and g with the weakly held directions removed (no step there; see ``held_projector``):
     a direction below ``min_information`` is held only by outliers and clutter and keeps the
     ICP's value.
     """
-    proj = held_projector(H, P, n_used, min_information)
+    proj = held_projector(H, P, n_used, min_information, min_pairs, n_pairs)
     weak = np.eye(6) - proj
     return proj.T @ H @ proj + weak.T @ weak * float(np.trace(H)), proj.T @ g
 
